@@ -1,0 +1,39 @@
+"""Reproduce the paper's Table 2 (axis limits at strokes ±12.5, ±25, ±37.5 mm).
+
+Run:  python examples/reproduce_table2.py
+
+Uses the bundled default geometry (fitted to the paper's Table 2, not CMM data) with the
+paper's own search settings (bracket 100 mm / 80 deg, 8 halvings, last feasible end) and with
+hexview's accurate default (1e-4), and prints both beside the paper's numbers.
+"""
+
+from __future__ import annotations
+
+from hexview import PAPER_SETTINGS, axis_limits, default_geometry
+
+# Table 2 of the paper, symmetric ± limits (mm, deg). At ±12.5 mm the paper prints
+# rx = 17.81 and rz = 5.00; we list them swapped (see docs/default-geometry.md).
+PAPER = {
+    12.5: {"x": 32.03, "y": 35.94, "z": 12.50, "rx": 5.00, "ry": 5.00, "rz": 17.81},
+    25.0: {"x": 58.59, "y": 64.06, "z": 26.56, "rx": 10.31, "ry": 10.63, "rz": 32.50},
+    37.5: {"x": 82.03, "y": 87.89, "z": 39.84, "rx": 15.94, "ry": 15.63, "rz": 45.94},
+}
+
+
+def main() -> None:
+    base = default_geometry()
+    print(f"geometry: {base.name} ({base.source})")
+    print(f"{'stroke':>6} {'axis':>4} {'paper':>7} {'paper-settings -/+':>19} "
+          f"{'accurate -/+':>19}  binds (+)")
+    for stroke, row in PAPER.items():
+        geom = base.replace(stroke=stroke)
+        coarse = axis_limits(geom, **PAPER_SETTINGS)
+        fine = axis_limits(geom)
+        for axis, value in row.items():
+            c, f = coarse[axis], fine[axis]
+            print(f"{stroke:6.1f} {axis:>4} {value:7.2f} {c.min:9.2f} {c.max:9.2f} "
+                  f"{f.min:9.4f} {f.max:9.4f}  leg {f.max_leg} {f.max_constraint}")
+
+
+if __name__ == "__main__":
+    main()

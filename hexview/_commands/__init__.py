@@ -1,0 +1,1 @@
+"""Subcommands of the ``hexview`` CLI (private; the public API is the ``hexview`` package)."""

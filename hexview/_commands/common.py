@@ -1,0 +1,49 @@
+"""Options shared by every subcommand."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from hexview.geometry import Geometry, default_geometry, load_geometry
+
+
+def add_geometry_options(p: argparse.ArgumentParser, stroke: bool = True) -> None:
+    p.add_argument(
+        "--geometry",
+        metavar="FILE",
+        type=Path,
+        help="geometry TOML (default: the bundled 8HEX280 fit, assets/8hex280_fitted.toml)",
+    )
+    if stroke:
+        p.add_argument("--stroke", type=float, metavar="MM", help="override the file's stroke, ±mm")
+
+
+def geometry_from_args(args: argparse.Namespace) -> Geometry:
+    geom = load_geometry(args.geometry) if args.geometry else default_geometry()
+    if getattr(args, "stroke", None) is not None:
+        from hexview.geometry import validate
+
+        geom = geom.replace(stroke=args.stroke, source=f"{geom.source} (--stroke {args.stroke:g})")
+        validate(geom)
+    return geom
+
+
+def parse_six(text: str, what: str) -> tuple[float, ...]:
+    """'a,b,c,d,e,f' → six floats (or one value repeated six times)."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what}: not a list of numbers: {text!r}") from None
+    if len(vals) == 1:
+        vals = vals * 6
+    if len(vals) != 6:
+        raise argparse.ArgumentTypeError(f"{what}: need 6 comma-separated values, got {len(vals)}")
+    return vals
+
+
+def print_json(obj: object) -> None:
+    json.dump(obj, sys.stdout, indent=2)
+    sys.stdout.write("\n")

@@ -1,0 +1,47 @@
+"""``hexview limits``: axis limits of a geometry, as a table or JSON."""
+
+from __future__ import annotations
+
+import argparse
+
+from hexview._commands.common import add_geometry_options, geometry_from_args, print_json
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "limits",
+        help="axis limits along x, y, z, rx, ry, rz (moving one axis alone from home)",
+        description="Limits along each pose axis, moving that axis alone from home, by "
+        "bracketing and bisection. The default is accurate to 1e-4 mm/deg; --paper uses the "
+        "paper's settings (one step of 100 mm / 80 deg, 8 halvings) to reproduce its Table 2.",
+    )
+    add_geometry_options(p)
+    p.add_argument("--json", action="store_true", help="print JSON: {axis: {min, max, ...}}")
+    p.add_argument("--paper", action="store_true", help="the paper's bracket and 8 halvings")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hexview.limits import PAPER_SETTINGS, axis_limits, limits_to_json
+
+    geom = geometry_from_args(args)
+    limits = axis_limits(geom, **(PAPER_SETTINGS if args.paper else {}))
+    if args.json:
+        print_json(limits_to_json(limits))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{geom.name}: stroke ±{geom.stroke:g} mm, inclination ≤ "
+                  f"{geom.max_inclination:g}°" + (" (paper settings)" if args.paper else ""))
+    for col in ("axis", "min", "max", "unit", "binds at min", "binds at max"):
+        table.add_column(col, justify="right" if col in ("min", "max") else "left")
+    digits = 2 if args.paper else 4
+    for name, lim in limits.items():
+        table.add_row(
+            name, f"{lim.min:.{digits}f}", f"{lim.max:.{digits}f}", lim.unit,
+            f"leg {lim.min_leg} {lim.min_constraint}" if lim.min_bounded else "none in bracket",
+            f"leg {lim.max_leg} {lim.max_constraint}" if lim.max_bounded else "none in bracket",
+        )
+    Console().print(table)
+    return 0

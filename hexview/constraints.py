@@ -1,0 +1,170 @@
+"""Constraint margins per pose and leg: stroke (low/high) and joint inclination (base/platform).
+
+A margin is positive inside the feasible set and negative outside, in the constraint's own unit
+(mm for stroke, degrees for inclination). To compare constraints of different units, each margin
+is also given *normalised*: stroke margins divided by the stroke, inclination margins divided by
+the inclination limit (both are 1 at the centre of their range for the default joint axes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from hexview.geometry import Geometry
+from hexview.kinematics import _flat
+
+__all__ = [
+    "CONSTRAINTS",
+    "CONSTRAINT_UNITS",
+    "ConstraintReport",
+    "evaluate_constraints",
+    "feasible",
+    "min_normalized_margin",
+]
+
+CONSTRAINTS = ("stroke_low", "stroke_high", "base_inclination", "platform_inclination")
+CONSTRAINT_UNITS = ("mm", "mm", "deg", "deg")
+_WORDS = {
+    "stroke_low": "is shorter than its minimum length",
+    "stroke_high": "is longer than its maximum length",
+    "base_inclination": "is inclined beyond the base joint limit",
+    "platform_inclination": "is inclined beyond the platform joint limit",
+}
+
+
+@numba.njit(cache=True, nogil=True)
+def _margins_kernel(poses, base, plat, home_z, lmin, lmax, base_axes, plat_axes, plat_moving,
+                    max_incl_deg, out):  # pragma: no cover - compiled
+    """out[n, i, :] = (L - Lmin, Lmax - L, incl_max - angle_base, incl_max - angle_plat)."""
+    deg = np.pi / 180.0
+    for n in range(poses.shape[0]):
+        x, y, z = poses[n, 0], poses[n, 1], poses[n, 2] + home_z
+        a, b, c = poses[n, 3] * deg, poses[n, 4] * deg, poses[n, 5] * deg
+        ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+        r00, r01, r02 = cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa
+        r10, r11, r12 = sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa
+        r20, r21, r22 = -sb, cb * sa, cb * ca
+        for i in range(6):
+            px, py, pz = plat[i, 0], plat[i, 1], plat[i, 2]
+            lx = x + r00 * px + r01 * py + r02 * pz - base[i, 0]
+            ly = y + r10 * px + r11 * py + r12 * pz - base[i, 1]
+            lz = z + r20 * px + r21 * py + r22 * pz - base[i, 2]
+            length = np.sqrt(lx * lx + ly * ly + lz * lz)
+            out[n, i, 0] = length - lmin[i]
+            out[n, i, 1] = lmax[i] - length
+            cos_b = (lx * base_axes[i, 0] + ly * base_axes[i, 1] + lz * base_axes[i, 2]) / length
+            out[n, i, 2] = max_incl_deg - np.arccos(min(1.0, max(-1.0, cos_b))) / deg
+            if plat_moving:
+                ax, ay, az = plat_axes[i, 0], plat_axes[i, 1], plat_axes[i, 2]
+                wx = r00 * ax + r01 * ay + r02 * az
+                wy = r10 * ax + r11 * ay + r12 * az
+                wz = r20 * ax + r21 * ay + r22 * az
+            else:
+                wx, wy, wz = 0.0, 0.0, 1.0
+            cos_p = (lx * wx + ly * wy + lz * wz) / length
+            out[n, i, 3] = max_incl_deg - np.arccos(min(1.0, max(-1.0, cos_p))) / deg
+
+
+def raw_margins(geom: Geometry, poses: np.ndarray) -> np.ndarray:
+    """Margins in their own units, ``(..., 6, 4)`` ordered as :data:`CONSTRAINTS`."""
+    flat, lead = _flat(poses)
+    out = np.empty((flat.shape[0], 6, 4))
+    moving = geom.platform_axes is not None
+    plat_axes = geom.platform_axes if moving else np.zeros((6, 3))
+    _margins_kernel(flat, geom.base_joints, geom.platform_joints, geom.home_z, geom.length_min,
+                    geom.length_max, geom.base_axes, plat_axes, moving, geom.max_inclination, out)
+    return out.reshape(lead + (6, 4))
+
+
+def _scales(geom: Geometry) -> np.ndarray:
+    return np.array([geom.stroke, geom.stroke, geom.max_inclination, geom.max_inclination])
+
+
+def min_normalized_margin(geom: Geometry, poses: np.ndarray) -> np.ndarray:
+    """Smallest normalised margin over legs and constraints, ``(...)``; ≥ 0 means feasible."""
+    return (raw_margins(geom, poses) / _scales(geom)).min(axis=(-1, -2))
+
+
+def feasible(geom: Geometry, poses: np.ndarray) -> np.ndarray:
+    """True where every stroke and inclination constraint holds, ``(...)`` bool."""
+    return raw_margins(geom, poses).min(axis=(-1, -2)) >= 0.0
+
+
+@dataclass(frozen=True)
+class ConstraintReport:
+    """Constraint evaluation for a batch of N poses (flattened).
+
+    Attributes
+    ----------
+    margins : (N, 6, 4) array
+        Margins in their own units (mm, mm, deg, deg), ordered as :data:`CONSTRAINTS`.
+    normalized : (N, 6, 4) array
+        Margins divided by the stroke or the inclination limit.
+    lengths : (N, 6) array, mm
+    base_inclination, platform_inclination : (N, 6) arrays, deg
+        Angle of each leg to its base / platform joint mount axis.
+    feasible : (N,) bool
+    binding_leg : (N,) int, 1..6
+        The leg whose normalised margin is smallest (the most violated when infeasible).
+    binding_constraint : (N,) int
+        Index into :data:`CONSTRAINTS` of that leg's smallest normalised margin.
+    min_margin : (N,) float
+        That smallest normalised margin.
+    """
+
+    margins: np.ndarray
+    normalized: np.ndarray
+    lengths: np.ndarray
+    base_inclination: np.ndarray
+    platform_inclination: np.ndarray
+    feasible: np.ndarray
+    binding_leg: np.ndarray
+    binding_constraint: np.ndarray
+    min_margin: np.ndarray
+
+    def binding_name(self, k: int) -> str:
+        return CONSTRAINTS[int(self.binding_constraint[k])]
+
+    def describe(self, k: int) -> str:
+        """The state of pose k in words, e.g. 'leg 3 is longer than its maximum length by …'."""
+        leg, c = int(self.binding_leg[k]), int(self.binding_constraint[k])
+        name, unit = CONSTRAINTS[c], CONSTRAINT_UNITS[c]
+        margin = float(self.margins[k, leg - 1, c])
+        if margin < 0:
+            return f"leg {leg} {_WORDS[name]} by {-margin:.4g} {unit} ({name})"
+        return f"feasible; closest limit: leg {leg} {name}, margin {margin:.4g} {unit}"
+
+
+def evaluate_constraints(geom: Geometry, poses: np.ndarray) -> ConstraintReport:
+    """Evaluate every constraint for every leg of a batch of poses (any leading shape, flattened).
+
+    Parameters
+    ----------
+    geom : Geometry
+    poses : (..., 6) array, mm/deg
+
+    Returns
+    -------
+    ConstraintReport
+    """
+    flat, _ = _flat(poses)
+    m = raw_margins(geom, flat)
+    norm = m / _scales(geom)
+    n = flat.shape[0]
+    flat_norm = norm.reshape(n, 24)
+    idx = np.argmin(flat_norm, axis=1)
+    lengths = m[:, :, 0] + geom.length_min
+    return ConstraintReport(
+        margins=m,
+        normalized=norm,
+        lengths=lengths,
+        base_inclination=geom.max_inclination - m[:, :, 2],
+        platform_inclination=geom.max_inclination - m[:, :, 3],
+        feasible=m.reshape(n, 24).min(axis=1) >= 0.0,
+        binding_leg=idx // 4 + 1,
+        binding_constraint=idx % 4,
+        min_margin=flat_norm[np.arange(n), idx],
+    )

@@ -1,0 +1,169 @@
+"""Axis limits: how far the platform can move along one pose coordinate alone.
+
+The paper's procedure (section 3 of the seed paper): from the start pose, step outward along
+one axis until a constraint is violated, which brackets the boundary, then bisect the bracket.
+All twelve searches (six axes, two directions) run together as one vectorised batch.
+
+``PAPER_SETTINGS`` reproduce the paper's Table 2 digits: one step of the whole bracket
+(100 mm or 80°) followed by 8 halvings, reporting the last feasible end of the interval, so the
+results are multiples of 100/256 mm and 80/256°. The default settings step 0.5 mm / 0.5° and
+bisect to 1e-7, i.e. accurate to well below 1e-4 mm / 1e-4 deg.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from hexview.constraints import CONSTRAINTS, raw_margins
+from hexview.geometry import Geometry
+
+__all__ = ["AXES", "AXIS_UNITS", "AxisLimit", "PAPER_SETTINGS", "axis_limits", "limits_to_json"]
+
+AXES = ("x", "y", "z", "rx", "ry", "rz")
+AXIS_UNITS = ("mm", "mm", "mm", "deg", "deg", "deg")
+
+#: The paper's settings: bracket [0, 100] mm / [0, 80] deg, a single step, 8 halvings.
+PAPER_SETTINGS = {
+    "step": (100.0, 80.0),
+    "bracket": (100.0, 80.0),
+    "halvings": 8,
+}
+
+
+@dataclass(frozen=True)
+class AxisLimit:
+    """Limits along one axis (mm or deg), and what binds at each end.
+
+    ``min_bounded``/``max_bounded`` are False when no violation was found inside the bracket;
+    the limit is then the bracket end.
+    """
+
+    axis: str
+    min: float
+    max: float
+    min_leg: int
+    min_constraint: str
+    max_leg: int
+    max_constraint: str
+    min_bounded: bool = True
+    max_bounded: bool = True
+
+    @property
+    def unit(self) -> str:
+        return AXIS_UNITS[AXES.index(self.axis)]
+
+
+def axis_limits(
+    geom: Geometry,
+    *,
+    step: tuple[float, float] = (0.5, 0.5),
+    bracket: tuple[float, float] = (1000.0, 180.0),
+    halvings: int | None = None,
+    tol: float = 1e-7,
+    origin: np.ndarray | None = None,
+    axes: tuple[str, ...] = AXES,
+) -> dict[str, AxisLimit]:
+    """Limits along each axis in both directions by bracketing and bisection.
+
+    Parameters
+    ----------
+    geom : Geometry
+    step : (mm, deg)
+        Outward step for the bracketing stage, translations and rotations.
+    bracket : (mm, deg)
+        Largest displacement searched; beyond it the axis is reported as unbounded.
+    halvings : int, optional
+        Fixed number of bisection halvings (the paper uses 8). Default: bisect until the
+        bracket is narrower than ``tol``.
+    tol : float
+        Bisection tolerance in mm or deg when ``halvings`` is None.
+    origin : (6,) array, optional
+        Pose to search from (default home); limits are reported as absolute coordinates.
+    axes : tuple of str
+        Subset of :data:`AXES` to search.
+
+    Returns
+    -------
+    dict
+        axis name → :class:`AxisLimit`. Reported limits are the last *feasible* end of the
+        final bracket, so the pose at the limit is always feasible.
+    """
+    origin = np.zeros(6) if origin is None else np.asarray(origin, dtype=float).reshape(6)
+    ax_idx = np.array([AXES.index(a) for a in axes])
+    # one search per (axis, direction): 2 * len(axes) rays
+    idx = np.repeat(ax_idx, 2)
+    sign = np.tile([1.0, -1.0], len(ax_idx))
+    is_rot = idx >= 3
+    stp = np.where(is_rot, step[1], step[0])
+    top = np.where(is_rot, bracket[1], bracket[0])
+    dirs = np.zeros((idx.size, 6))
+    dirs[np.arange(idx.size), idx] = sign
+
+    def poses_at(dist: np.ndarray) -> np.ndarray:  # dist (R, K) -> (R, K, 6)
+        return origin + dist[..., None] * dirs[:, None, :]
+
+    if np.min(raw_margins(geom, origin)) < 0:
+        raise ValueError(f"start pose {origin.tolist()} is infeasible for {geom.name}")
+
+    # Bracketing: evaluate every outward step of every ray in one batch.
+    n_steps = np.ceil(top / stp).astype(int)
+    k_max = int(n_steps.max())
+    dist = np.minimum(np.arange(1, k_max + 1)[None, :] * stp[:, None], top[:, None])
+    ok = raw_margins(geom, poses_at(dist)).min(axis=(-1, -2)) >= 0
+    fails = ~ok
+    bounded = fails.any(axis=1)
+    first_bad = np.where(bounded, np.argmax(fails, axis=1), k_max - 1)
+    hi = dist[np.arange(idx.size), first_bad]
+    lo = np.where(first_bad > 0, dist[np.arange(idx.size), np.maximum(first_bad - 1, 0)], 0.0)
+    lo = np.where(bounded, lo, hi)
+
+    # Bisection on every bounded ray at once: invariant lo feasible, hi infeasible.
+    n_iter = halvings if halvings is not None else int(np.ceil(np.log2(max(stp.max(), tol) / tol)))
+    for _ in range(n_iter):
+        mid = 0.5 * (lo + hi)
+        mid_ok = raw_margins(geom, poses_at(mid[:, None]))[:, 0].min(axis=(-1, -2)) >= 0
+        lo = np.where(bounded & mid_ok, mid, lo)
+        hi = np.where(bounded & ~mid_ok, mid, hi)
+
+    # What binds: the constraint violated first just past the limit. A coarse bracket (the
+    # paper's 8 halvings) can leave several violated at `hi`, so refine a copy further.
+    b_lo, b_hi = lo.copy(), hi.copy()
+    for _ in range(40):
+        mid = 0.5 * (b_lo + b_hi)
+        mid_ok = raw_margins(geom, poses_at(mid[:, None]))[:, 0].min(axis=(-1, -2)) >= 0
+        b_lo = np.where(bounded & mid_ok, mid, b_lo)
+        b_hi = np.where(bounded & ~mid_ok, mid, b_hi)
+    past = raw_margins(geom, poses_at(b_hi[:, None]))[:, 0]  # (R, 6, 4)
+    scale = np.array([geom.stroke, geom.stroke, geom.max_inclination, geom.max_inclination])
+    flat = (past / scale).reshape(idx.size, 24)
+    worst = np.argmin(flat, axis=1)
+    legs, cons = worst // 4 + 1, worst % 4
+
+    out: dict[str, AxisLimit] = {}
+    for j, a in enumerate(ax_idx):
+        up, dn = 2 * j, 2 * j + 1
+        out[AXES[a]] = AxisLimit(
+            axis=AXES[a],
+            min=float(origin[a] - lo[dn]),
+            max=float(origin[a] + lo[up]),
+            min_leg=int(legs[dn]) if bounded[dn] else 0,
+            min_constraint=CONSTRAINTS[cons[dn]] if bounded[dn] else "none",
+            max_leg=int(legs[up]) if bounded[up] else 0,
+            max_constraint=CONSTRAINTS[cons[up]] if bounded[up] else "none",
+            min_bounded=bool(bounded[dn]),
+            max_bounded=bool(bounded[up]),
+        )
+    return out
+
+
+def limits_to_json(limits: dict[str, AxisLimit]) -> dict:
+    """``{"x": {"min": …, "max": …, "unit": "mm", "min_leg": …, …}, …}``."""
+    out = {}
+    for name, lim in limits.items():
+        d = asdict(lim)
+        d.pop("axis")
+        d["unit"] = lim.unit
+        out[name] = d
+    return out
