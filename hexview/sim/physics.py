@@ -1,0 +1,259 @@
+"""The simulated machine outside the servo loop: DESIGN.md §4 effects as physics.
+
+The controller works with the NOMINAL geometry (with ``pivot_offset``, with the nominal joints
+about the shifted pivot). The real machine turns the encoder-path leg length ``L_enc`` (mm, from
+:class:`hexview.sim.servo.ServoSim`) into the real joint-to-joint length, in this order::
+
+    L_a = L_home + (1 + leg_scale·1e-6) · (L_enc − L_home)      # L_home: nominal home length
+    L_b = L_a + leg_offset
+    L_c = L_b · (1 + strain · (1 − exp(−t / tau_s)))             # thermal_drift
+    L_real = L_c + f / k · 1e-3                                  # compliance, f in N, k in N/µm
+
+and the real platform pose is ``FK(real geometry, L_real)`` with the ``joint_position`` shifts
+applied to the real joints.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hexview.effects_file import EffectSpec
+from hexview.geometry import Geometry
+from hexview.kinematics import jacobian, rotation_from_angles
+from hexview.sim.servo import DynamicEffects
+
+__all__ = [
+    "G",
+    "NOT_SIMULATED",
+    "StaticEffects",
+    "controller_geometry",
+    "leg_forces",
+    "parse_effects",
+    "real_geometry",
+    "real_leg_lengths",
+]
+
+#: Standard gravity, m/s² (gravity acts along −z of the base frame).
+G = 9.80665
+#: DESIGN.md §4 effects that only concern the limits / constraint model.
+NOT_SIMULATED = ("joint_mount_tilt",)
+
+
+@dataclass(frozen=True)
+class StaticEffects:
+    """Effects outside the servo loop, seen by the external metrology only.
+
+    Attributes
+    ----------
+    leg_offset : (6,) mm
+    leg_scale_ppm : (6,) ppm
+    thermal_strain : float (final strain, dimensionless)
+    thermal_tau_s : float, s
+    stiffness_N_per_um : float, N/µm (inf = rigid)
+    base_shift, platform_shift : (6, 3) mm, in the base / platform frame
+    pivot_offset : (3,) mm, in the platform frame
+    """
+
+    leg_offset: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    leg_scale_ppm: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    thermal_strain: float = 0.0
+    thermal_tau_s: float = 1.0
+    stiffness_N_per_um: float = np.inf
+    base_shift: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
+    platform_shift: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
+    pivot_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def has_compliance(self) -> bool:
+        return bool(np.isfinite(self.stiffness_N_per_um))
+
+
+_LEG_KEYS = tuple(f"L{i}" for i in range(1, 7))
+_JOINT_KEYS = tuple(f"{side}{j}_{ax}" for side in ("base", "platform") for j in range(1, 7)
+                    for ax in ("dx", "dy", "dz"))
+_KEYS = {
+    "leg_offset": _LEG_KEYS,
+    "leg_scale": _LEG_KEYS,
+    "backlash": _LEG_KEYS,
+    "joint_position": _JOINT_KEYS,
+    "compliance": ("stiffness_N_per_um",),
+    "servo_lag": ("tau_s",),
+    "resonance": ("frequency_hz", "damping_ratio", "gain"),
+    "thermal_drift": ("strain", "tau_s"),
+    "joint_mount_tilt": ("tilt_deg",),
+    "pivot_offset": ("dx_mm", "dy_mm", "dz_mm"),
+}
+_REQUIRED = {
+    "compliance": ("stiffness_N_per_um",),
+    "servo_lag": ("tau_s",),
+    "resonance": ("frequency_hz", "damping_ratio"),
+    "thermal_drift": ("strain", "tau_s"),
+}
+
+
+def _legs(params: dict[str, float]) -> np.ndarray:
+    return np.array([params.get(k, 0.0) for k in _LEG_KEYS])
+
+
+def parse_effects(effects: Iterable[EffectSpec]) -> tuple[DynamicEffects, StaticEffects, list]:
+    """Split DESIGN.md §4 effects into the servo-side and the machine-side parts.
+
+    Returns
+    -------
+    dynamic : DynamicEffects
+    static : StaticEffects
+    ignored : list of str
+        Effects accepted but not simulated (``joint_mount_tilt`` concerns limits only).
+
+    Raises
+    ------
+    ValueError
+        Unknown effect names or parameter keys, missing or non-physical values (the message
+        names the effect and the key). The same effect given twice adds up where additive.
+    """
+    dyn: dict = {"backlash_mm": np.zeros(6)}
+    st: dict = {"leg_offset": np.zeros(6), "leg_scale_ppm": np.zeros(6),
+                "base_shift": np.zeros((6, 3)), "platform_shift": np.zeros((6, 3)),
+                "pivot_offset": np.zeros(3)}
+    ignored: list[str] = []
+    for e in effects:
+        if e.name not in _KEYS:
+            raise ValueError(f"effect {e.name!r}: unknown (known: {', '.join(_KEYS)})")
+        bad = [k for k in e.params if k not in _KEYS[e.name]]
+        if bad:
+            raise ValueError(f"effect {e.name!r}: unknown parameter {bad[0]!r} "
+                             f"(expected {', '.join(_KEYS[e.name][:6])}…)")
+        miss = [k for k in _REQUIRED.get(e.name, ()) if k not in e.params]
+        if miss:
+            raise ValueError(f"effect {e.name!r}: missing parameter {miss[0]!r}")
+        p = e.params
+        if e.name == "leg_offset":
+            st["leg_offset"] = st["leg_offset"] + _legs(p)
+        elif e.name == "leg_scale":
+            st["leg_scale_ppm"] = st["leg_scale_ppm"] + _legs(p)
+        elif e.name == "backlash":
+            w = _legs(p)
+            if (w < 0).any():
+                raise ValueError("effect 'backlash': widths must be ≥ 0 mm")
+            dyn["backlash_mm"] = dyn["backlash_mm"] + w
+        elif e.name == "joint_position":
+            for key, v in p.items():
+                side, _, ax = key.partition("_")
+                j = int(side[-1]) - 1
+                arr = st["base_shift" if side.startswith("base") else "platform_shift"]
+                arr[j, "xyz".index(ax[1])] += v
+        elif e.name == "compliance":
+            if p["stiffness_N_per_um"] <= 0:
+                raise ValueError("effect 'compliance': stiffness_N_per_um must be > 0")
+            st["stiffness_N_per_um"] = p["stiffness_N_per_um"]
+        elif e.name == "servo_lag":
+            if p["tau_s"] < 0:
+                raise ValueError("effect 'servo_lag': tau_s must be ≥ 0")
+            dyn["lag_tau_s"] = dyn.get("lag_tau_s", 0.0) + p["tau_s"]
+        elif e.name == "resonance":
+            if p["frequency_hz"] <= 0 or p["damping_ratio"] <= 0:
+                raise ValueError("effect 'resonance': frequency_hz and damping_ratio must be > 0")
+            dyn["resonance_hz"] = p["frequency_hz"]
+            dyn["resonance_zeta"] = p["damping_ratio"]
+            dyn["resonance_gain"] = p.get("gain", 1.0)
+        elif e.name == "thermal_drift":
+            if p["tau_s"] <= 0:
+                raise ValueError("effect 'thermal_drift': tau_s must be > 0")
+            st["thermal_strain"] = p["strain"]
+            st["thermal_tau_s"] = p["tau_s"]
+        elif e.name == "pivot_offset":
+            st["pivot_offset"] = st["pivot_offset"] + np.array(
+                [p.get("dx_mm", 0.0), p.get("dy_mm", 0.0), p.get("dz_mm", 0.0)])
+        else:
+            ignored.append(e.name)
+    return DynamicEffects(**dyn), StaticEffects(**st), ignored
+
+
+def real_geometry(geom: Geometry, static: StaticEffects) -> Geometry:
+    """The real machine's joints: nominal + ``joint_position`` shifts (own frames), mm."""
+    if not (static.base_shift.any() or static.platform_shift.any()):
+        return geom
+    return geom.replace(base_joints=geom.base_joints + static.base_shift,
+                        platform_joints=geom.platform_joints + static.platform_shift,
+                        source=f"{geom.source} (real joints)")
+
+
+def controller_geometry(geom: Geometry, static: StaticEffects) -> Geometry:
+    """The geometry the controller uses for IK: nominal, rotating about pivot + ``pivot_offset``.
+
+    Rotating about ``(0, 0, home_z) + d`` is the nominal IK with ``home_z + d_z``, platform
+    joints ``p_i − d`` and base joints ``b_i − (d_x, d_y, 0)``; at home it gives the same leg
+    lengths. (``d`` is taken in the platform frame, which is the base frame at home.)
+    """
+    d = static.pivot_offset
+    if not d.any():
+        return geom
+    return geom.replace(base_joints=geom.base_joints - np.array([d[0], d[1], 0.0]),
+                        platform_joints=geom.platform_joints - d, home_z=geom.home_z + d[2],
+                        source=f"{geom.source} (pivot offset {d.tolist()})")
+
+
+def leg_forces(
+    geom: Geometry,
+    poses: np.ndarray,
+    payload_kg: float | np.ndarray,
+    payload_com_mm: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+) -> np.ndarray:
+    """Static axial leg forces from the payload weight, N, tension positive; ``(n, 6)``.
+
+    Virtual work: with J = dL/dpose (:func:`hexview.kinematics.jacobian`, mm/mm and mm/deg) and
+    Q the generalized gravity force (N for x, y, z; N·mm/deg for rx, ry, rz) of the weight
+    ``(0, 0, −m g)`` applied at the payload centre of mass (platform frame, mm, about the pivot),
+    equilibrium is ``Jᵀ f = Q``. A payload at the pivot of a level platform gives compressive
+    (negative) forces.
+    """
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    n = poses.shape[0]
+    m = np.broadcast_to(np.asarray(payload_kg, dtype=float), (n,))
+    com = np.asarray(payload_com_mm, dtype=float).reshape(3)
+    weight = np.zeros((n, 3))
+    weight[:, 2] = -m * G
+    q = np.empty((n, 6))
+    q[:, :3] = weight
+    h = 1e-3  # deg
+    for j in range(3):
+        dp, dm = poses[:, 3:].copy(), poses[:, 3:].copy()
+        dp[:, j] += h
+        dm[:, j] -= h
+        dc = (rotation_from_angles(dp) @ com - rotation_from_angles(dm) @ com) / (2 * h)
+        q[:, 3 + j] = np.einsum("nk,nk->n", dc, weight)
+    jac = jacobian(geom, poses)
+    return np.linalg.solve(np.swapaxes(jac, 1, 2), q[..., None])[..., 0]
+
+
+def real_leg_lengths(
+    l_enc: np.ndarray,
+    t: np.ndarray,
+    static: StaticEffects,
+    home_lengths: np.ndarray,
+    forces: np.ndarray | None = None,
+) -> np.ndarray:
+    """Real joint-to-joint leg lengths, mm, from the encoder-path lengths (module docstring).
+
+    Parameters
+    ----------
+    l_enc : (n, 6) mm
+    t : (n,) s
+    static : StaticEffects
+    home_lengths : (6,) mm — the nominal home lengths (``geom.home_lengths``)
+    forces : (n, 6) N, optional — needed when compliance is configured
+    """
+    l_enc = np.asarray(l_enc, dtype=float)
+    out = home_lengths + (1.0 + static.leg_scale_ppm * 1e-6) * (l_enc - home_lengths)
+    out = out + static.leg_offset
+    if static.thermal_strain:
+        growth = static.thermal_strain * (1.0 - np.exp(-np.asarray(t) / static.thermal_tau_s))
+        out = out * (1.0 + growth[:, None])
+    if static.has_compliance:
+        if forces is None:
+            raise ValueError("compliance needs the leg forces")
+        out = out + forces / static.stiffness_N_per_um * 1e-3
+    return out

@@ -1,0 +1,111 @@
+"""Geometry panel: load a geometry TOML, edit stroke and inclination limit, show the limits."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import viser
+
+from hexview.geometry import GeometryError, load_geometry
+from hexview.limits import AXES, AXIS_UNITS
+from hexview.viewer._state import Snapshot
+
+if TYPE_CHECKING:
+    from hexview.viewer._app import HexapodViewer
+
+__all__ = ["GeometryPanel", "limits_markdown"]
+
+
+def limits_markdown(snap: Snapshot) -> str:
+    """Geometry summary and its single-axis limits as markdown."""
+    g = snap.geometry
+    lines = [
+        f"**{g.name}** — `{g.source}`",
+        "",
+        f"home z {g.home_z:g} mm, stroke ±{g.stroke:g} mm, inclination ≤ "
+        f"{g.max_inclination:g}°, home leg length {g.home_lengths.mean():.2f} mm",
+        "",
+        "| axis | min | max | binds at max |",
+        "|:--|--:|--:|:--|",
+    ]
+    for axis, unit in zip(AXES, AXIS_UNITS, strict=True):
+        lim = snap.limits[axis]
+        lines.append(f"| {axis} ({unit}) | {lim.min:.3f} | {lim.max:.3f} | "
+                     f"leg {lim.max_leg} {lim.max_constraint} |")
+    return "\n".join(lines)
+
+
+class GeometryPanel:
+    """Load / edit the geometry; errors are shown in the panel, the old geometry stays."""
+
+    def __init__(self, app: HexapodViewer) -> None:
+        self.app = app
+        self._syncing = False  # True while we copy the geometry into the number boxes
+        gui = app.server.gui
+        g = app.geometry
+        with gui.add_folder("Geometry", expand_by_default=False):
+            self.path = gui.add_text("geometry file", initial_value="",
+                                     hint="path of a geometry TOML on the server machine")
+            self.load = gui.add_button("Load geometry")
+            self.stroke = gui.add_number("stroke ±mm", initial_value=g.stroke, min=0.001,
+                                         step=0.5, hint="leg stroke about the home length, mm")
+            self.inclination = gui.add_number("max inclination °", initial_value=g.max_inclination,
+                                              min=0.1, max=179.0, step=0.5,
+                                              hint="joint inclination limit, deg")
+            self.message = gui.add_markdown("")
+            self.info = gui.add_markdown(limits_markdown(app.state.snapshot()))
+        self.load.on_click(self._on_load)
+        self.stroke.on_update(self._on_limits)
+        self.inclination.on_update(self._on_limits)
+        app.on_geometry(self._on_geometry)
+
+    def _notify(self, text: str, event: viser.GuiEvent | None, error: bool) -> None:
+        self.message.content = ("**error:** " if error else "") + text
+        if event is not None and event.client is not None and error:
+            event.client.add_notification("Geometry not changed", text, color="red",
+                                          auto_close_seconds=8.0)
+
+    def load_path(self, path: str | Path, event: viser.GuiEvent | None = None) -> bool:
+        """Load a geometry file into the viewer; False (and a message) on error."""
+        try:
+            geom = load_geometry(Path(path).expanduser())
+            self.app.set_geometry(geom)
+        except GeometryError as exc:
+            self._notify(str(exc), event, error=True)
+            return False
+        self._notify(f"loaded `{geom.source}`", event, error=False)
+        return True
+
+    def _on_load(self, event: viser.GuiEvent) -> None:
+        if not self.path.value.strip():
+            self._notify("type the path of a geometry TOML first", event, error=True)
+            return
+        self.load_path(self.path.value.strip(), event)
+
+    def _on_limits(self, event: viser.GuiEvent) -> None:
+        if self._syncing:
+            return  # echo of our own sync in _on_geometry
+        g = self.app.geometry
+        stroke, incl = float(self.stroke.value), float(self.inclination.value)
+        if stroke == g.stroke and incl == g.max_inclination:
+            return
+        try:
+            self.app.set_geometry(g.replace(stroke=stroke, max_inclination=incl))
+        except GeometryError as exc:
+            self._notify(str(exc), event, error=True)
+            self._show(g)
+            return
+        self._notify(f"stroke ±{stroke:g} mm, inclination ≤ {incl:g}°", event, error=False)
+
+    def _show(self, g) -> None:
+        self._syncing = True
+        try:
+            self.stroke.value = g.stroke
+            self.inclination.value = g.max_inclination
+        finally:
+            self._syncing = False
+
+    def _on_geometry(self, snap: Snapshot) -> None:
+        self._show(snap.geometry)
+        self.info.content = limits_markdown(snap)

@@ -1,0 +1,146 @@
+"""The hexapod's 3D scene nodes in viser: plates, legs, joints, frames, ground grid.
+
+Scene units are metres (see :mod:`hexview.viewer._scene_math`). Node names (stable, so other
+panels can attach children):
+
+- ``/ground`` grid, ``/base`` (frame, plate, base joints),
+- ``/platform`` (moves with the pose; children ``plate``, ``joints/<i>``, ``frame``),
+- ``/legs/<i>/body`` and ``/legs/<i>/rod`` (i = 1..6), ``/legs/binding`` label.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from hexview.constraints import ConstraintReport
+from hexview.geometry import Geometry
+from hexview.viewer import _scene_math as sm
+
+__all__ = ["HexapodScene", "PoseFrame"]
+
+BASE_COLOR = (120, 128, 140)
+PLATFORM_COLOR = (190, 196, 205)
+ROD_COLOR = (215, 215, 220)
+JOINT_COLOR = (60, 60, 70)
+
+
+@dataclass(frozen=True)
+class PoseFrame:
+    """Everything computed for one drawn pose (mm/deg), kept for readouts and the state file."""
+
+    pose: np.ndarray
+    report: ConstraintReport
+    condition: float
+    fraction: np.ndarray
+    legs: sm.LegCylinders
+
+
+class HexapodScene:
+    """Owns the hexapod's scene nodes on one viser scene (shared by all clients).
+
+    Parameters
+    ----------
+    scene : viser.SceneApi
+        Normally ``server.scene``.
+    geometry : Geometry
+    """
+
+    def __init__(self, scene: viser.SceneApi, geometry: Geometry) -> None:
+        self._scene = scene
+        self._static: list = []
+        self.platform: viser.FrameHandle
+        self.bodies: list[viser.CylinderHandle] = []
+        self.rods: list[viser.CylinderHandle] = []
+        self.binding_label: viser.LabelHandle
+        scene.set_up_direction("+z")
+        self.build(geometry)
+
+    # -- static part (rebuilt when the geometry changes) --------------------------------------
+    def build(self, geom: Geometry) -> None:
+        """(Re)create every node for a geometry, at the home pose."""
+        # Children first: removing a parent already removes its children in viser.
+        for h in reversed(self._static):
+            h.remove()
+        self._static = []
+        s, sc = sm.SCALE, self._scene
+        r = max(geom.base_radius, geom.platform_radius)
+        # Joint-sized details scale with the machine so small and large hexapods both look right.
+        joint_r = max(0.035 * r, 2.0)
+        rim, thick = max(0.12 * r, 6.0), max(0.06 * r, 4.0)
+
+        size = float(np.ceil(5.0 * r * s * 10) / 10)  # m, rounded up to 0.1 m
+        self._static.append(sc.add_grid(
+            "/ground", width=size, height=size, cell_size=0.01, section_size=0.1,
+            position=(0.0, 0.0, float(geom.base_joints[:, 2].min() - thick) * s),
+        ))
+        self._static.append(sc.add_frame("/base", axes_length=0.6 * r * s,
+                                         axes_radius=0.012 * r * s))
+        base_plate = sm.plate_mesh(geom.base_joints, rim=rim, thickness=thick, below=True,
+                                   color=BASE_COLOR)
+        self._static.append(sc.add_mesh_simple(
+            "/base/plate", vertices=base_plate.vertices * s, faces=base_plate.faces,
+            color=BASE_COLOR, flat_shading=True))
+        for i, b in enumerate(geom.base_joints):
+            self._static.append(sc.add_icosphere(
+                f"/base/joints/{i + 1}", radius=joint_r * s, color=JOINT_COLOR,
+                position=tuple(b * s), subdivisions=2))
+
+        pos, wxyz = sm.platform_transform(geom, np.zeros(6))
+        self.platform = sc.add_frame("/platform", axes_length=0.45 * r * s,
+                                     axes_radius=0.01 * r * s, position=pos, wxyz=wxyz)
+        self._static.append(self.platform)
+        plat_plate = sm.plate_mesh(geom.platform_joints, rim=rim, thickness=thick, below=False,
+                                   color=PLATFORM_COLOR)
+        # Translucent: the workspace cloud sits around the pivot, i.e. inside this plate.
+        self._static.append(sc.add_mesh_simple(
+            "/platform/plate", vertices=plat_plate.vertices * s, faces=plat_plate.faces,
+            color=PLATFORM_COLOR, flat_shading=True, opacity=0.6, side="double"))
+        for i, p in enumerate(geom.platform_joints):
+            self._static.append(sc.add_icosphere(
+                f"/platform/joints/{i + 1}", radius=joint_r * s, color=JOINT_COLOR,
+                position=tuple(p * s), subdivisions=2))
+
+        legs = sm.leg_cylinders(geom, np.zeros(6))
+        self.bodies, self.rods = [], []
+        for i in range(6):
+            self.bodies.append(sc.add_cylinder(
+                f"/legs/{i + 1}/body", radius=1.6 * joint_r * s, height=legs.body_length,
+                color=tuple(int(c) for c in sm.GREEN), position=legs.body_center[i],
+                wxyz=legs.wxyz[i], radial_segments=20))
+            self.rods.append(sc.add_cylinder(
+                f"/legs/{i + 1}/rod", radius=0.7 * joint_r * s, height=float(legs.rod_length[i]),
+                color=ROD_COLOR, position=legs.rod_center[i], wxyz=legs.wxyz[i],
+                radial_segments=12))
+        self._static += self.bodies + self.rods
+        self.binding_label = sc.add_label("/legs/binding", text="", position=(0.0, 0.0, 0.0))
+        self._static.append(self.binding_label)
+
+    # -- per-pose update ---------------------------------------------------------------------
+    def update(self, server: viser.ViserServer, geom: Geometry, frame: PoseFrame) -> None:
+        """Move platform and legs to ``frame`` in one atomic batch (clients never see a platform
+        that has moved while its legs have not)."""
+        legs = frame.legs
+        colors = sm.margin_colors(frame.fraction)
+        pos, wxyz = sm.platform_transform(geom, frame.pose)
+        k = int(frame.report.binding_leg[0]) - 1
+        with server.atomic():
+            self.platform.position = pos
+            self.platform.wxyz = wxyz
+            for i in range(6):
+                body, rod = self.bodies[i], self.rods[i]
+                body.position = legs.body_center[i]
+                body.wxyz = legs.wxyz[i]
+                body.color = tuple(int(c) for c in colors[i])
+                rod.position = legs.rod_center[i]
+                rod.wxyz = legs.wxyz[i]
+                rod.height = float(legs.rod_length[i])
+            c = int(frame.report.binding_constraint[0])
+            m = float(frame.report.margins[0, k, c])
+            unit = ("mm", "mm", "°", "°")[c]
+            name = sm.SHORT_NAMES[c]
+            verb = "over" if m < 0 else "margin"
+            self.binding_label.text = f"leg {k + 1}: {name} {verb} {abs(m):.2f} {unit}"
+            self.binding_label.position = 0.5 * (legs.base[k] + legs.top[k])

@@ -1,0 +1,114 @@
+"""End-to-end: ``hexview view`` in a subprocess, driven by headless Debian chromium.
+
+One server and one page for the whole module (SwiftShader WebGL is slow; see
+tests/browser_support.py). The Python-side state is read from the viewer's ``--state-file``
+(a JSON summary it rewrites after every drawn frame), so the test checks the real process
+without reaching into it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from browser_support import (
+    BrowserSession,
+    ViewerProcess,
+    changed_pixels,
+    click_button,
+    require_browser,
+    scene_pixels,
+    set_number_box,
+    slider_number_box,
+    wait_until,
+)
+
+pytestmark = pytest.mark.browser
+
+AXES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+@pytest.fixture(scope="module")
+def viewer(tmp_path_factory):
+    require_browser()
+    from hexview.geometry import build_classic_6_6, default_geometry_path, save_geometry
+
+    work = tmp_path_factory.mktemp("view")
+    args = ["--no-hdri", "--points", "20000"]
+    if not default_geometry_path().exists():  # the bundled default is optional here
+        path = save_geometry(build_classic_6_6(107, 150, 10, 30, 270, 25), work / "g.toml")
+        args += ["--geometry", str(path)]
+    with ViewerProcess(args, work) as vp:
+        yield vp
+
+
+@pytest.fixture(scope="module")
+def page(viewer):
+    with BrowserSession() as session:
+        pg = session.open(viewer.url, wait_client=lambda: viewer.state().get("clients", 0) >= 1)
+        # First rendered frame: the 3D region stops being a flat background.
+        wait_until(lambda: np.ptp(scene_pixels(pg), axis=(0, 1)).max() > 100
+                   and len(np.unique(scene_pixels(pg).reshape(-1, 3), axis=0)) > 50,
+                   60, "the first rendered frame", interval=0.3)
+        yield pg
+
+
+def test_cli_prints_url_on_loopback(viewer):
+    log = viewer.log()
+    assert f"open {viewer.url}" in log
+    assert viewer.url.startswith("http://127.0.0.1:")
+    assert "WARNING" not in log
+
+
+def test_six_pose_controls_by_label(page):
+    for axis in AXES:
+        box = slider_number_box(page, axis)
+        assert box.is_visible(), axis
+        assert float(box.input_value()) == pytest.approx(0.0)
+
+
+def test_number_box_moves_the_machine(page, viewer):
+    before_frames = viewer.state()["frames_drawn"]
+    page.mouse.move(5, 700)  # park the mouse off the scene (no hover effects)
+    before = scene_pixels(page)
+    # control: a still scene does not change by itself, so the change below is the move
+    assert changed_pixels(scene_pixels(page), before) < 100
+    set_number_box(page, "x", 20)
+    state = wait_until(lambda: (s := viewer.state())["drawn_pose"][0] == 20.0 and s,
+                       20, "the viewer to draw x = 20")
+    assert state["pose"] == pytest.approx([20.0, 0, 0, 0, 0, 0])
+    assert state["frames_drawn"] > before_frames
+    assert state["feasible"] is True
+    # the legs and platform moved on screen (3D region only: the GUI panel is clipped away)
+    n = wait_until(lambda: (c := changed_pixels(scene_pixels(page), before)) > 500 and c,
+                   20, "the canvas to change", interval=0.3)
+    assert n > 500
+
+
+def test_screenshot_button_writes_a_png(page, viewer):
+    from PIL import Image
+
+    n_saved = len(viewer.state()["saved"])
+    click_button(page, "Save screenshot (PNG)")
+    saved = wait_until(lambda: (s := viewer.state()["saved"])[n_saved:] and s, 60,
+                       "the screenshot to be saved")
+    path = saved[-1]
+    assert path.endswith(".png")
+    img = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    assert img.shape[0] >= 200 and img.shape[1] >= 200
+    # non-blank: plenty of pixels differ from the (white) background, many distinct colours
+    assert int((np.abs(img - 255).sum(-1) > 60).sum()) > 2000
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+
+
+def test_export_cloud_ply_button(page, viewer):
+    if not viewer.state()["workspace"]["available"]:
+        pytest.skip("hexview.workspace is not available")
+    pytest.importorskip("hexview.export")
+    n_saved = len(viewer.state()["saved"])
+    click_button(page, "Export cloud (PLY)")
+    saved = wait_until(lambda: (s := viewer.state()["saved"])[n_saved:] and s, 30,
+                       "the PLY to be saved")
+    import trimesh
+
+    cloud = trimesh.load(saved[-1])
+    assert len(cloud.vertices) == viewer.state()["workspace"]["points"]
