@@ -10,6 +10,7 @@ hexview's accurate default (1e-4), and prints both beside the paper's numbers.
 from __future__ import annotations
 
 from hexview import PAPER_SETTINGS, axis_limits, default_geometry
+from hexview.limits import format_like_paper as fp
 
 # Table 2 of the paper, symmetric ± limits (mm, deg). At ±12.5 mm the paper prints
 # rx = 17.81 and rz = 5.00; we list them swapped (see docs/default-geometry.md).
@@ -31,7 +32,7 @@ def main() -> None:
         fine = axis_limits(geom)
         for axis, value in row.items():
             c, f = coarse[axis], fine[axis]
-            print(f"{stroke:6.1f} {axis:>4} {value:7.2f} {c.min:9.2f} {c.max:9.2f} "
+            print(f"{stroke:6.1f} {axis:>4} {value:7.2f} {fp(c.min):>9} {fp(c.max):>9} "
                   f"{f.min:9.4f} {f.max:9.4f}  leg {f.max_leg} {f.max_constraint}")
 
 

@@ -19,7 +19,15 @@ import numpy as np
 from hexview.constraints import CONSTRAINTS, raw_margins
 from hexview.geometry import Geometry
 
-__all__ = ["AXES", "AXIS_UNITS", "AxisLimit", "PAPER_SETTINGS", "axis_limits", "limits_to_json"]
+__all__ = [
+    "AXES",
+    "AXIS_UNITS",
+    "AxisLimit",
+    "PAPER_SETTINGS",
+    "axis_limits",
+    "format_like_paper",
+    "limits_to_json",
+]
 
 AXES = ("x", "y", "z", "rx", "ry", "rz")
 AXIS_UNITS = ("mm", "mm", "mm", "deg", "deg", "deg")
@@ -156,6 +164,18 @@ def axis_limits(
             max_bounded=bool(bounded[up]),
         )
     return out
+
+
+def format_like_paper(value: float, digits: int = 2) -> str:
+    """Round half away from zero, as the paper's tables do (10.625 -> '10.63').
+
+    Python's own formatting rounds exact binary halves to even ('10.62'); the paper's grid
+    values (multiples of 100/256 and 80/256) are such halves, so this matters for its digits.
+    """
+    from decimal import ROUND_HALF_UP, Decimal
+
+    q = Decimal(1).scaleb(-digits)
+    return str(Decimal(repr(float(value))).quantize(q, rounding=ROUND_HALF_UP))
 
 
 def limits_to_json(limits: dict[str, AxisLimit]) -> dict:

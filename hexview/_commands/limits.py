@@ -22,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexview.limits import PAPER_SETTINGS, axis_limits, limits_to_json
+    from hexview.limits import PAPER_SETTINGS, axis_limits, format_like_paper, limits_to_json
 
     geom = geometry_from_args(args)
     limits = axis_limits(geom, **(PAPER_SETTINGS if args.paper else {}))
@@ -36,10 +36,12 @@ def run(args: argparse.Namespace) -> int:
                   f"{geom.max_inclination:g}°" + (" (paper settings)" if args.paper else ""))
     for col in ("axis", "min", "max", "unit", "binds at min", "binds at max"):
         table.add_column(col, justify="right" if col in ("min", "max") else "left")
-    digits = 2 if args.paper else 4
+    def fmt(v: float) -> str:
+        return format_like_paper(v) if args.paper else f"{v:.4f}"
+
     for name, lim in limits.items():
         table.add_row(
-            name, f"{lim.min:.{digits}f}", f"{lim.max:.{digits}f}", lim.unit,
+            name, fmt(lim.min), fmt(lim.max), lim.unit,
             f"leg {lim.min_leg} {lim.min_constraint}" if lim.min_bounded else "none in bracket",
             f"leg {lim.max_leg} {lim.max_constraint}" if lim.max_bounded else "none in bracket",
         )

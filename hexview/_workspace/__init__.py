@@ -1,0 +1,1 @@
+"""Internals of :mod:`hexview.workspace`: exact line sets, tilt rays, marching tetrahedra."""

@@ -1,0 +1,234 @@
+"""Workspace maps: exact column sets vs brute force, exact vs grid, Monte Carlo volume,
+symmetry, orientation (tilt) maps, sampling, mesh and exports."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hexview import workspace as ws
+from hexview._workspace.lines import INNER, OUTER, leg_sets, line_sets
+from hexview.constraints import feasible, min_normalized_margin
+from hexview.export import colors_from_values, export_cloud, export_mesh
+from hexview.geometry import build_classic_6_6
+from hexview.limits import axis_limits
+
+
+@pytest.fixture(scope="module")
+def geom():
+    return build_classic_6_6(107, 150, 10, 30, 270, 25)
+
+
+@pytest.fixture(scope="module")
+def tilted(geom):
+    """Non-vertical base axes and moving platform axes: the general cone path."""
+    return geom.replace(base_axes=np.tile([0.1, 0.05, 1.0], (6, 1)),
+                        platform_axes=np.tile([0.05, -0.1, 1.0], (6, 1)))
+
+
+def _inside(t, lo, hi, n):
+    hit = np.zeros((len(lo), len(t)), dtype=bool)
+    for k in range(lo.shape[1]):
+        hit |= (t >= lo[:, k:k + 1]) & (t <= hi[:, k:k + 1]) & (k < n[:, None])
+    return hit
+
+
+@pytest.mark.parametrize("which", ["geom", "tilted"])
+@pytest.mark.parametrize("direction", [(0, 0, 1), (1, 0, 0), (0.3, 0.4, 0.866)])
+def test_line_sets_match_pointwise_feasibility(request, which, direction):
+    g = request.getfixturevalue(which)
+    ori = (2.0, 1.0, 5.0) if which == "geom" else (0.5, 0.0, 1.0)
+    rng = np.random.default_rng(3)
+    origins = np.c_[rng.uniform(-50, 50, (150, 2)), rng.uniform(-15, 15, 150)]
+    e = np.asarray(direction, float) / np.linalg.norm(direction)
+    t = np.linspace(-110, 110, 2201)
+    pts = origins[:, None, :] + t[:, None] * e
+    poses = np.concatenate([pts, np.broadcast_to(np.array(ori), pts.shape)], -1)
+    truth = feasible(g, poses)
+    sets = leg_sets(g, ori)
+    lo, hi, n = line_sets(sets, origins, e)
+    assert truth.sum() > 100
+    assert np.array_equal(_inside(t, lo, hi, n), truth)
+    # the tube bounds nest around the exact set
+    assert not (_inside(t, *line_sets(sets, origins, e, 2.0, INNER)) & ~truth).any()
+    assert not (truth & ~_inside(t, *line_sets(sets, origins, e, 2.0, OUTER))).any()
+
+
+def test_exact_volume_matches_monte_carlo_and_bounds(geom):
+    m = ws.translational_workspace(geom, step=1.0, max_points=1000)
+    box = ws.bounding_box(geom)
+    rng = np.random.default_rng(0)
+    n = 1_000_000
+    p = rng.uniform(box[:, 0], box[:, 1], (n, 3))
+    frac = feasible(geom, np.c_[p, np.zeros((n, 3))]).mean()
+    v_box = np.prod(box[:, 1] - box[:, 0])
+    mc, se = frac * v_box, np.sqrt(frac * (1 - frac) / n) * v_box
+    assert abs(m.volume_mm3 - mc) < max(4 * se, 0.01 * mc)
+    lo, hi = m.volume_bounds_mm3
+    assert lo <= m.volume_mm3 <= hi
+    assert lo <= mc + 4 * se and mc - 4 * se <= hi
+    assert m.volume_error_mm3 == pytest.approx(max(m.volume_mm3 - lo, hi - m.volume_mm3))
+
+
+def test_exact_agrees_with_grid_as_step_shrinks(geom):
+    ori = (1.0, -2.0, 8.0)
+    exact = ws.translational_workspace(geom, ori, step=0.5, max_points=10).volume_mm3
+    errs = [abs(ws.translational_workspace(geom, ori, step=s, method="grid",
+                                           max_points=10).volume_mm3 - exact) / exact
+            for s in (4.0, 2.0, 1.0)]
+    assert errs[-1] < 0.01
+    assert errs[-1] < errs[0]
+
+
+def test_exact_grid_points_equal_grid_method(geom):
+    ori = (0.0, 0.0, 10.0)
+    a = ws.translational_workspace(geom, ori, step=2.0, max_points=None)
+    b = ws.translational_workspace(geom, ori, step=2.0, method="grid", max_points=None)
+    assert a.n_grid_points == len(a.points)
+    key = lambda p: set(map(tuple, np.round(p / 2.0).astype(int)))  # noqa: E731
+    sa, sb = key(a.points), key(b.points)
+    # only points within rounding of the boundary may differ
+    assert len(sa ^ sb) <= 1e-4 * len(sb)
+    assert b.volume_mm3 == pytest.approx(a.volume_mm3, rel=0.03)
+
+
+def test_paper_loop_classifies_like_grid(geom):
+    a = ws.paper_grid_workspace(geom, step=3.0, bounds="box")
+    b = ws.translational_workspace(geom, step=3.0, method="grid", max_points=None)
+    assert a.n_grid_points == b.n_grid_points
+    assert np.array_equal(np.sort(a.points, axis=0), np.sort(b.points, axis=0))
+
+
+def test_mirror_symmetry(geom):
+    # classic layout with pattern rotation 30°: symmetric under x -> -x, which maps rz -> -rz
+    a = ws.translational_workspace(geom, (0, 0, 12.0), step=1.0, max_points=10)
+    b = ws.translational_workspace(geom, (0, 0, -12.0), step=1.0, max_points=10)
+    assert a.volume_mm3 == pytest.approx(b.volume_mm3, rel=1e-9)
+    assert a.extent["x"][0] == pytest.approx(-b.extent["x"][1], abs=1e-6)
+    home = ws.translational_workspace(geom, step=1.0, max_points=10)
+    assert home.extent["x"][0] == pytest.approx(-home.extent["x"][1], abs=1e-6)
+    # 3-fold symmetry: points rotated by 120° about z stay feasible
+    pts = ws.sample_uniform(geom, n=2000, seed=1)
+    c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+    rot = pts @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
+    assert feasible(geom, np.c_[rot, np.zeros((len(rot), 3))]).mean() > 0.995
+
+
+def test_extent_matches_axis_limits_through_home(geom):
+    m = ws.translational_workspace(geom, step=0.5, max_points=10)
+    lim = axis_limits(geom, axes=("x", "y", "z"))
+    for a in "xyz":
+        # the extent is over the whole workspace, so it reaches at least the single-axis limits
+        assert m.extent[a][0] <= lim[a].min + 1e-6
+        assert m.extent[a][1] >= lim[a].max - 1e-6
+
+
+def test_sample_uniform_is_feasible_and_uniform(geom):
+    pts = ws.sample_uniform(geom, (1.0, 1.0, 5.0), n=20_000, seed=2)
+    assert pts.shape == (20_000, 3)
+    assert feasible(geom, np.c_[pts, np.tile([1.0, 1.0, 5.0], (len(pts), 1))]).all()
+    # uniform: the fraction below z = 0 matches the exact volume fraction from column sets
+    box = ws.bounding_box(geom, (1.0, 1.0, 5.0))
+    cols = ws._columns(ws._cell_centres(*box[0], 0.5), ws._cell_centres(*box[1], 0.5))
+    lo, hi, n = line_sets(leg_sets(geom, (1.0, 1.0, 5.0)), cols)
+    assert n.max() == 1
+    seg = np.where(n > 0, hi[:, 0] - lo[:, 0], 0.0)
+    below = np.where(n > 0, np.clip(np.minimum(hi[:, 0], 0.0) - lo[:, 0], 0.0, None), 0.0)
+    frac = below.sum() / seg.sum()
+    sigma = np.sqrt(frac * (1 - frac) / len(pts))
+    assert abs((pts[:, 2] < 0).mean() - frac) < 4 * sigma
+    assert abs((pts[:, 0] < 0).mean() - 0.5) > 4 * sigma  # not trivially symmetric here
+
+
+def test_live_cloud(geom):
+    cloud = ws.live_cloud(geom, (3.0, -2.0, 15.0), n_points=5000)
+    assert cloud.points.shape == (5000, 3) and cloud.value_name == "margin"
+    poses = np.c_[cloud.points, np.tile([3.0, -2.0, 15.0], (5000, 1))]
+    np.testing.assert_allclose(cloud.values, min_normalized_margin(geom, poses), atol=1e-12)
+    assert (cloud.values >= 0).all()
+    exact = ws.translational_workspace(geom, (3.0, -2.0, 15.0), step=0.5, max_points=10)
+    assert cloud.volume_mm3 == pytest.approx(exact.volume_mm3, rel=0.01)
+    tilt = ws.live_cloud(geom, n_points=3000, color_by="tilt", tilt_samples=300)
+    assert tilt.value_name == "tilt" and np.isfinite(tilt.values).all()
+
+
+def test_tilt_region_matches_axis_limits(geom):
+    reg = ws.tilt_region(geom, (0, 0, 0), n_dirs=4)
+    lim = axis_limits(geom, axes=("rx", "ry"))
+    # rays along +rx, +ry, -rx, -ry are the rotational axis limits
+    expect = [lim["rx"].max, lim["ry"].max, -lim["rx"].min, -lim["ry"].min]
+    np.testing.assert_allclose(reg.limits_deg, expect, atol=2e-3)
+    assert reg.feasible_origin and reg.area_deg2 > 0
+
+
+def test_max_tilt_is_min_over_directions_and_shrinks_near_boundary(geom):
+    pts = np.array([[0, 0, 0], [0, 0, 20.0], [40.0, 0, 0]])
+    mt = ws.max_tilt(geom, pts, n_dirs=16)
+    assert mt[0] > mt[1] and mt[0] > mt[2] > 0
+    reg = ws.tilt_region(geom, (0, 0, 0), n_dirs=16, tol=0.01, coarse=1.0)
+    assert mt[0] == pytest.approx(reg.limits_deg.min(), abs=1e-9)
+    outside = ws.max_tilt(geom, np.array([[0, 0, 100.0]]))
+    assert np.isnan(outside[0])
+
+
+def test_downsample_keeps_shape(geom):
+    m = ws.translational_workspace(geom, step=2.0, max_points=None)
+    sub = ws.downsample(m.points, 3000, seed=0)
+    assert sub.shape == (3000, 3)
+    assert {tuple(p) for p in sub} <= {tuple(p) for p in m.points}
+    for a in range(3):  # extremes are reached to within a few grid steps
+        assert sub[:, a].max() >= m.points[:, a].max() - 8.0
+        assert sub[:, a].min() <= m.points[:, a].min() + 8.0
+    assert np.array_equal(sub, ws.downsample(m.points, 3000, seed=0))
+
+
+def test_boundary_mesh_watertight_and_volume(geom, tmp_path):
+    import trimesh
+
+    mesh = ws.boundary_mesh(geom, step=3.0)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    exact = ws.translational_workspace(geom, step=1.0, max_points=10).volume_mm3
+    assert mesh.volume == pytest.approx(exact, rel=0.01)
+    for suffix in ("glb", "stl", "ply"):
+        back = trimesh.load(export_mesh(tmp_path / f"m.{suffix}", mesh), force="mesh")
+        assert back.is_watertight
+        assert back.volume == pytest.approx(mesh.volume, rel=1e-4)
+
+
+def test_cloud_exports_round_trip(geom, tmp_path):
+    import trimesh
+
+    cloud = ws.live_cloud(geom, n_points=500)
+    for suffix in ("ply", "csv", "npz"):
+        export_cloud(tmp_path / f"c.{suffix}", cloud.points, cloud.values)
+    ply = trimesh.load(tmp_path / "c.ply")
+    np.testing.assert_allclose(ply.vertices, cloud.points, atol=1e-4)
+    np.testing.assert_array_equal(ply.colors, colors_from_values(cloud.values))
+    csv = np.loadtxt(tmp_path / "c.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(csv[:, :3], cloud.points, atol=1e-5)
+    npz = np.load(tmp_path / "c.npz")
+    np.testing.assert_array_equal(npz["values"], cloud.values)
+    with pytest.raises(ValueError, match="unknown point-cloud format"):
+        export_cloud(tmp_path / "c.obj", cloud.points)
+
+
+def test_empty_workspace_orientation(geom):
+    m = ws.translational_workspace(geom, (0, 0, 80.0), step=1.0)
+    assert m.volume_mm3 == 0.0 and len(m.points) == 0
+
+
+def test_cli_json(tmp_path, capsys):
+    import json
+
+    from hexview.cli import main
+    from hexview.geometry import save_geometry
+
+    path = save_geometry(build_classic_6_6(107, 150, 10, 30, 270, 25), tmp_path / "g.toml")
+    out = tmp_path / "w.ply"
+    assert main(["workspace", "--geometry", str(path), "--step", "1", "--json",
+                 "--out", str(out), "--max-points", "500"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["volume_mm3"] > 0 and res["points"] == 500 and res["seconds"] > 0
+    assert out.exists()
+    assert main(["workspace", "--geometry", str(path), "--step", "-1"]) == 2
+    assert "--step must be positive" in capsys.readouterr().err
