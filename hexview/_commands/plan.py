@@ -1,0 +1,115 @@
+"""``hexview plan``: plan, sample and validate a trajectory through a waypoint CSV."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hexview._commands.common import add_geometry_options, geometry_from_args, parse_six
+
+
+def _six(what: str):
+    return lambda text: parse_six(text, what)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="jerk-limited trajectory through waypoints, sampled and validated",
+        description="Plan a jerk-limited trajectory through the waypoints of a CSV (columns "
+        "x,y,z,rx,ry,rz, optional pass_through), sample it at the controller rate and "
+        "validate every sample (stroke, inclination, leg velocity and acceleration). The "
+        "trajectory is written as a recording CSV whether or not it is feasible. Exit code 0 "
+        "when feasible, 1 when not, 2 for bad input.",
+    )
+    p.add_argument("waypoints", type=Path, metavar="WAYPOINTS.csv")
+    add_geometry_options(p)
+    p.add_argument("--rate", type=float, default=2000.0, metavar="HZ",
+                   help="sample (controller) rate, Hz (default 2000)")
+    p.add_argument("--max-velocity", type=_six("--max-velocity"), metavar="V6",
+                   help="six comma-separated values, mm/s and deg/s (default "
+                   "5.25,5.25,5.25,3,3,3); one value applies to all axes")
+    p.add_argument("--max-acceleration", type=_six("--max-acceleration"), metavar="A6",
+                   help="mm/s², deg/s² (default 250,250,250,150,150,150)")
+    p.add_argument("--max-jerk", type=_six("--max-jerk"), metavar="J6",
+                   help="mm/s³, deg/s³ (default 1250,1250,1250,750,750,750)")
+    p.add_argument("--pass-through", action="store_true",
+                   help="pass every interior waypoint without stopping (else only those with "
+                   "pass_through=1 in the file)")
+    p.add_argument("--leg-velocity", type=float, default=10.0, metavar="MM_S",
+                   help="leg velocity limit checked, mm/s (default 10)")
+    p.add_argument("--leg-acceleration", type=float, default=500.0, metavar="MM_S2",
+                   help="leg acceleration limit checked, mm/s² (default 500)")
+    p.add_argument("--out", type=Path, metavar="TRAJ.csv",
+                   help="trajectory recording CSV (default: WAYPOINTS.traj.csv beside the input)")
+    p.add_argument("--json", type=Path, metavar="REPORT.json",
+                   help="write the validation report as JSON ('-' for stdout)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    import numpy as np
+
+    from hexview.cli import UserError
+    from hexview.trajectory import (
+        MotionLimits,
+        ValidationLimits,
+        WaypointError,
+        certify,
+        load_waypoints_csv,
+        plan,
+        save_trajectory_csv,
+    )
+
+    geom = geometry_from_args(args)
+    try:
+        waypoints, through = load_waypoints_csv(args.waypoints)
+    except WaypointError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        limits = MotionLimits(
+            velocity=args.max_velocity or MotionLimits().velocity,
+            acceleration=args.max_acceleration or MotionLimits().acceleration,
+            jerk=args.max_jerk or MotionLimits().jerk,
+        )
+        vlimits = ValidationLimits(leg_velocity=args.leg_velocity,
+                                   leg_acceleration=args.leg_acceleration)
+        if not (np.isfinite(args.rate) and args.rate > 0):
+            raise ValueError(f"--rate must be a positive number, got {args.rate:g}")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if args.pass_through:
+        through[:] = True
+    try:
+        traj = plan(waypoints, limits, rate_hz=args.rate, pass_through=through,
+                    source=str(args.waypoints))
+    except ValueError as exc:
+        raise UserError(f"{args.waypoints}: {exc}") from None
+    vt = certify(geom, traj, vlimits)
+    rep = vt.report
+    out = args.out or args.waypoints.with_suffix(".traj.csv")
+    save_trajectory_csv(out, vt)
+    report = rep.to_json()
+    report.update({"waypoints": str(args.waypoints), "n_waypoints": int(len(waypoints)),
+                   "trajectory": str(out), "rate_hz": traj.rate_hz,
+                   "waypoint_times": [float(x) for x in traj.waypoint_times],
+                   "geometry": geom.name, "motion_limits": limits.to_json()})
+    if args.json is not None:
+        text = json.dumps(report, indent=2) + "\n"
+        if str(args.json) == "-":
+            sys.stdout.write(text)
+        else:
+            args.json.write_text(text)
+    if args.json is None or str(args.json) != "-":
+        print(f"{args.waypoints}: {len(waypoints)} waypoints → {out}")
+        print(rep.summary())
+        for iv in rep.intervals[:10]:
+            print(f"  violating {iv.t_start:.4f}–{iv.t_end:.4f} s: legs "
+                  f"{','.join(map(str, iv.legs))}: {', '.join(iv.constraints)}; worst "
+                  f"{iv.worst.describe()}")
+        if len(rep.intervals) > 10:
+            print(f"  … {len(rep.intervals) - 10} more interval(s)")
+    return 0 if rep.feasible else 1

@@ -1,0 +1,1 @@
+"""Internals of :mod:`hexview.trajectory` (ruckig chaining, the validation kernel)."""
