@@ -337,10 +337,33 @@ class RecordingWriter:
         self._sync()
         self.rows_written = 0
 
+    def write_block(self, block: np.ndarray, digits: int = 12) -> None:
+        """Append a numeric ``(n, len(columns))`` block, formatted in one vectorised pass.
+
+        ``digits`` significant digits (12 keeps 1e-9 mm on 300 mm legs); NaN is written as an
+        empty cell. Full blocks are flushed and fsync'ed like :meth:`write`.
+        """
+        if self._file is None:
+            raise ValueError(f"{self.path}: writer is closed")
+        arr = np.asarray(block, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != len(self.columns):
+            raise ValueError(f"block must be (n, {len(self.columns)}), got {arr.shape}")
+        fmt = ",".join([f"%.{digits}g"] * arr.shape[1])
+        lines = [fmt % row for row in map(tuple, arr.tolist())]
+        if np.isnan(arr).any():
+            lines = [",".join("" if c == "nan" else c for c in ln.split(",")) for ln in lines]
+        for k in range(0, len(lines), self.block_rows):
+            self._buffer.extend(lines[k:k + self.block_rows])
+            if len(self._buffer) >= self.block_rows:
+                self.flush()
+
     def write(self, rows: np.ndarray | Iterable[Iterable[object]]) -> None:
         """Append rows (an ``(n, len(columns))`` array or an iterable of sequences)."""
         if self._file is None:
             raise ValueError(f"{self.path}: writer is closed")
+        if isinstance(rows, np.ndarray) and rows.dtype.kind in "fiu":
+            self.write_block(rows)
+            return
         for row in rows:
             cells = list(row)
             if len(cells) != len(self.columns):

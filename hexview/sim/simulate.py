@@ -313,7 +313,7 @@ def record_tracking(
     t = np.asarray(t, dtype=float)
     total = float(t[-1] - t[0]) + dwell_s
     t0_wall = time.monotonic()
-    with _BlockWriter(path, COLUMNS, meta, block_rows=block_rows) as w:
+    with RecordingWriter(path, COLUMNS, meta, block_rows=block_rows) as w:
         for blk in iter_tracking(geom, t, poses, seed=seed, payload_kg=payload_kg, ext=ext,
                                  ext_every=ext_every, dwell_s=dwell_s, block_rows=block_rows,
                                  setup=s):
@@ -333,23 +333,10 @@ def _format_block(blk: dict[str, np.ndarray]) -> np.ndarray:
                             blk["ext_pose"]])
 
 
-class _BlockWriter(RecordingWriter):
-    """:class:`RecordingWriter` with a vectorized block path for numeric 2 kHz data (the
-    per-cell path costs ~10 s per simulated minute)."""
-
-    def write_block(self, arr: np.ndarray) -> None:
-        """Append an ``(n, len(columns))`` float block (12 significant digits, NaN → empty),
-        then flush + fsync it."""
-        fmt = ",".join(["%.12g"] * arr.shape[1])
-        lines = [fmt % row for row in map(tuple, arr.tolist())]
-        if np.isnan(arr).any():
-            lines = [ln.replace("nan", "") for ln in lines]
-        self._buffer.extend(lines)
-        self.flush()
-
-
-def _write_block(w: _BlockWriter, arr: np.ndarray) -> None:
+def _write_block(w: RecordingWriter, arr: np.ndarray) -> None:
+    """Append a block and make it durable at once (a crash loses at most the next block)."""
     w.write_block(arr)
+    w.flush()
 
 
 def write_result(
@@ -364,7 +351,7 @@ def write_result(
     names = list(cols)
     meta = _write_meta(result.metadata, geometry_path, path)
     arr = np.column_stack([cols[c] for c in names])
-    with _BlockWriter(path, names, meta, block_rows=block_rows) as w:
+    with RecordingWriter(path, names, meta, block_rows=block_rows) as w:
         for k0 in range(0, len(arr), block_rows):
             _write_block(w, arr[k0:k0 + block_rows])
     return path
