@@ -10,7 +10,7 @@ import sys
 from hexview.geometry import GeometryError
 
 #: Subcommands in the order ``hexview --help`` lists them.
-COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle")
+COMMANDS = ("limits", "view", "workspace", "plan", "simulate", "settle")
 
 
 class UserError(Exception):
@@ -42,6 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     except (GeometryError, UserError) as exc:
         print(f"hexview {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into `head` and the like: not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"hexview {args.command}: interrupted", file=sys.stderr)
         return 130
