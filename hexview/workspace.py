@@ -11,7 +11,13 @@ mm; orientation ``(rx, ry, rz)`` in degrees, DESIGN.md §1):
     one or two cones (see :mod:`hexview._workspace.lines`), so the feasible z of a vertical line
     is a union of intervals in closed form. The volume integrates the exact interval lengths
     over the (x, y) cells (midpoint rule); rigorous inner/outer bounds (the z that are feasible
-    for every / some point of each cell) give ``volume_error_mm3``.
+    for every / some point of each cell) give ``volume_error_mm3``. When every mount axis is
+    within ``min(θ, 90° − θ)`` of +z (the default: all +z) each leg's column set is one interval
+    in closed form, and the exact set, the inner and the outer set of a column come from one
+    fused compiled pass (:func:`hexview._workspace.lines.column_sets`); other geometries use
+    the general line kernel. The x/y extents (exact along lines Δ apart) use a rigorous
+    branch and bound over blocks of lines; ``error_bound`` / ``exact_extents`` switch the
+    extras off.
 """
 
 from __future__ import annotations
@@ -24,9 +30,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hexview._workspace.lines import (
-    INNER,
     OUTER,
     LegSets,
+    column_sets,
+    fill_columns,
     leg_sets,
     line_sets,
     margins_at,
@@ -46,6 +53,7 @@ __all__ = [
     "live_cloud",
     "max_tilt",
     "paper_grid_workspace",
+    "sample_columns_stratified",
     "sample_uniform",
     "tilt_region",
     "translational_workspace",
@@ -186,25 +194,81 @@ def _count_grid_points(lo, hi, n, step) -> int:
     return int(np.where(valid, np.maximum(cnt, 0), 0).sum())
 
 
-def _extent_along(sets: LegSets, box: np.ndarray, axis: int, step: float) -> tuple[float, float]:
-    """min/max of coordinate ``axis`` over the workspace, exact along lines spaced ``step``."""
+def _extent_along(sets: LegSets, box: np.ndarray, axis: int, step: float,
+                  block: int = 8) -> tuple[float, float]:
+    """min/max of coordinate ``axis`` over the workspace, exact along lines spaced ``step``.
+
+    The lines are those parallel to ``axis`` through the cell centres (spacing ``step``) of the
+    other two axes. Branch and bound gives the same result as solving every line: the lines are
+    grouped in ``block × block`` blocks, one OUTER line per block (tube radius = its distance to
+    the farthest line of the block) bounds every line of the block, and only the blocks whose
+    bound can still beat the best exact value found so far are solved line by line.
+    """
     others = [a for a in range(3) if a != axis]
     u = _cell_centres(box[others[0], 0], box[others[0], 1], step)
     v = _cell_centres(box[others[1], 0], box[others[1], 1], step)
-    gu, gv = np.meshgrid(u, v, indexing="ij")
-    origins = np.zeros((gu.size, 3))
-    origins[:, others[0]], origins[:, others[1]] = gu.ravel(), gv.ravel()
     e = np.zeros(3)
     e[axis] = 1.0
-    lo, hi, n = line_sets(sets, origins, direction=e)
-    hit = n > 0
-    if not hit.any():
+    # blocks of lines: index ranges, centres and tube radii
+    bu = [u[i:i + block] for i in range(0, len(u), block)]
+    bv = [v[j:j + block] for j in range(0, len(v), block)]
+    ctr, rad, members = [], [], []
+    for uu in bu:
+        for vv in bv:
+            cu, cv = 0.5 * (uu[0] + uu[-1]), 0.5 * (vv[0] + vv[-1])
+            ctr.append((cu, cv))
+            rad.append(math.hypot(uu[-1] - cu, vv[-1] - cv) * (1 + 1e-12) + 1e-12)
+            members.append((uu, vv))
+
+    def origins(pairs: np.ndarray) -> np.ndarray:
+        o = np.zeros((len(pairs), 3))
+        o[:, others[0]], o[:, others[1]] = pairs[:, 0], pairs[:, 1]
+        return o
+
+    ctr_o = origins(np.asarray(ctr))
+    rad = np.asarray(rad)
+    # OUTER sets per block (tube radii differ only at the box edge: group by radius)
+    ub = np.full(len(ctr), -np.inf)
+    lb = np.full(len(ctr), np.inf)
+    for r in np.unique(rad):
+        sel = np.flatnonzero(rad == r)
+        lo, hi, n = line_sets(sets, ctr_o[sel], direction=e, pad=float(r), mode=OUTER)
+        hit = n > 0
+        top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
+        ub[sel[hit]] = top[hit]
+        lb[sel[hit]] = lo[hit, 0]
+    if not np.isfinite(ub).any():
         return (math.nan, math.nan)
-    top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
-    return (float(lo[hit, 0].min()), float(top[hit].max()))
+
+    def solve(blocks: np.ndarray) -> tuple[float, float]:
+        pairs = np.concatenate([np.stack(np.meshgrid(*members[b], indexing="ij"), -1)
+                                .reshape(-1, 2) for b in blocks])
+        lo, hi, n = line_sets(sets, origins(pairs), direction=e)
+        hit = n > 0
+        if not hit.any():
+            return (math.inf, -math.inf)
+        top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
+        return float(lo[hit, 0].min()), float(top[hit].max())
+
+    best_lo, best_hi = math.inf, -math.inf
+    done = np.zeros(len(ctr), dtype=bool)
+    for bound, sign in ((ub, 1.0), (lb, -1.0)):
+        while True:
+            # blocks not yet solved whose bound beats the best value so far
+            best = best_hi if sign > 0 else -best_lo
+            cand = np.flatnonzero(~done & np.isfinite(bound) & (sign * bound > best))
+            if len(cand) == 0:
+                break
+            cand = cand[np.argsort(-sign * bound[cand])][:4]
+            done[cand] = True
+            a, b = solve(cand)
+            best_lo, best_hi = min(best_lo, a), max(best_hi, b)
+    if not best_hi >= best_lo:
+        return (math.nan, math.nan)
+    return (best_lo, best_hi)
 
 
-def _exact_map(geom, orientation, step, max_points, seed) -> WorkspaceMap:
+def _exact_map(geom, orientation, step, max_points, seed, error_bound, extents) -> WorkspaceMap:
     t0 = time.perf_counter()
     sets = leg_sets(geom, orientation)
     box = bounding_box(geom, orientation)
@@ -213,25 +277,35 @@ def _exact_map(geom, orientation, step, max_points, seed) -> WorkspaceMap:
     x = _cell_centres(box[0, 0], box[0, 1], step)
     y = _cell_centres(box[1, 0], box[1, 1], step)
     cols = _columns(x, y)
-    lo, hi, n = line_sets(sets, cols)
-    area = step * step
-    volume = float(_lengths(lo, hi, n).sum() * area)
     pad = step / math.sqrt(2.0)  # the disk of this radius around a column covers its cell
-    v_in = float(_lengths(*line_sets(sets, cols, pad=pad, mode=INNER)).sum() * area)
-    v_out = float(_lengths(*line_sets(sets, cols, pad=pad, mode=OUTER)).sum() * area)
-    extent = {a: _extent_along(sets, box, i, step) for i, a in enumerate(_AXES3[:2])}
+    cs = column_sets(sets, cols, pad=pad if error_bound else 0.0)
+    lo, hi, n = cs.lo, cs.hi, cs.count
+    area = step * step
+    volume = float(cs.length.sum() * area)
     hit = n > 0  # z: straight from the vertical columns
     top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
-    extent["z"] = ((float(lo[hit, 0].min()), float(top[hit].max())) if hit.any()
-                   else (math.nan, math.nan))
+    z_ext = ((float(lo[hit, 0].min()), float(top[hit].max())) if hit.any()
+             else (math.nan, math.nan))
+    if extents:
+        extent = {a: _extent_along(sets, box, i, step) for i, a in enumerate(_AXES3[:2])}
+    else:  # the cell edges of the outermost non-empty columns: about a cell from exact
+        extent = {a: ((float(cols[hit, i].min() - step / 2), float(cols[hit, i].max() + step / 2))
+                      if hit.any() else (math.nan, math.nan)) for i, a in enumerate(_AXES3[:2])}
+    extent["z"] = z_ext
     n_grid = _count_grid_points(lo, hi, n, step)
     if max_points is None or n_grid <= max_points:
         points = _grid_points_in_sets(cols, lo, hi, n, step)
     else:
         points = sample_uniform(geom, orientation, max_points, seed=seed)
+    if error_bound:
+        v_in = float(cs.length_inner.sum() * area)
+        v_out = float(cs.length_outer.sum() * area)
+        err, vb = max(volume - v_in, v_out - volume), (v_in, v_out)
+    else:
+        err, vb = None, None
     return WorkspaceMap(
         volume_mm3=volume,
-        volume_error_mm3=max(volume - v_in, v_out - volume),
+        volume_error_mm3=err,
         extent=extent,
         points=points,
         seconds=time.perf_counter() - t0,
@@ -239,8 +313,9 @@ def _exact_map(geom, orientation, step, max_points, seed) -> WorkspaceMap:
         step=step,
         orientation=tuple(float(a) for a in orientation),
         n_grid_points=n_grid,
-        volume_bounds_mm3=(v_in, v_out),
-        info={"columns": len(cols), "box_mm": box.tolist()},
+        volume_bounds_mm3=vb,
+        info={"columns": len(cols), "box_mm": box.tolist(), "error_bound": error_bound,
+              "exact_extents": extents},
     )
 
 
@@ -375,6 +450,8 @@ def translational_workspace(
     max_points: int | None = 100_000,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    error_bound: bool = True,
+    exact_extents: bool = True,
 ) -> WorkspaceMap:
     """Translational workspace at a fixed orientation.
 
@@ -395,6 +472,14 @@ def translational_workspace(
     seed : int
     progress : callable(done, total), optional
         Called as the grid method advances.
+    error_bound : bool
+        Exact method: also compute the rigorous ``volume_error_mm3`` / ``volume_bounds_mm3``
+        (INNER and OUTER column sets, fused into the same pass on the vertical fast path).
+        False leaves them None.
+    exact_extents : bool
+        Exact method: x and y extents exact along lines spaced Δ (a branch-and-bound line
+        search). False takes them from the cell edges of the outermost non-empty columns
+        (about a cell from exact; z is always exact).
     """
     if not step > 0:
         raise ValueError(f"step must be positive, got {step}")
@@ -402,7 +487,8 @@ def translational_workspace(
     if len(orientation) != 3:
         raise ValueError(f"orientation must be (rx, ry, rz), got {orientation}")
     if method == "exact":
-        return _exact_map(geom, orientation, step, max_points, seed)
+        return _exact_map(geom, orientation, step, max_points, seed, error_bound,
+                          exact_extents)
     if method == "grid":
         return _grid_map(geom, orientation, step, bounds, max_points, seed, progress)
     raise ValueError(f"method must be 'exact' or 'grid', got {method!r}")
@@ -452,6 +538,53 @@ def sample_uniform(
         have += len(pts)
     pts = np.concatenate(out)[:n]
     return (pts, volume) if return_volume else pts
+
+
+def sample_columns_stratified(
+    geom: Geometry,
+    orientation: Orientation = (0.0, 0.0, 0.0),
+    n: int = 100_000,
+    seed: int = 0,
+    columns: int | None = None,
+) -> tuple[np.ndarray, float]:
+    """``n`` feasible points spread uniformly in volume, from exact columns; fast.
+
+    A ``columns``-cell grid (default ``n // 2``) over the bounding box's (x, y) with one
+    column at a uniform random (jittered) position in each cell; each column's exact vertical
+    set is solved, column k gets ``n·h_k / Σh`` points (h: set length; systematic rounding, so
+    exactly ``n`` in all) at uniform random z within its set. The density is uniform in volume
+    up to the O(1/columns) bias of normalising by the random Σh, every point is exactly
+    feasible, but points are not independent: a column carries about ``n / columns`` of them.
+
+    Returns
+    -------
+    points : (n, 3) array, mm
+    volume : float, mm³
+        The stratified estimate ``Σh · cell area`` (unbiased).
+    """
+    rng = np.random.default_rng(seed)
+    box = bounding_box(geom, orientation)
+    if box is None or n <= 0:
+        return np.zeros((0, 3)), 0.0
+    sets = leg_sets(geom, orientation)
+    k = max(256, int(columns if columns is not None else n // 2))
+    span = box[:2, 1] - box[:2, 0]
+    d = float(math.sqrt(span[0] * span[1] / k))
+    x = box[0, 0] + (np.arange(max(1, math.ceil(span[0] / d))) + 0.5) * d
+    y = box[1, 0] + (np.arange(max(1, math.ceil(span[1] / d))) + 0.5) * d
+    gx, gy = np.meshgrid(x, y, indexing="ij")
+    xy = np.stack([gx.ravel(), gy.ravel()], axis=1) + rng.uniform(-d / 2, d / 2, (gx.size, 2))
+    cs = column_sets(sets, xy)
+    total = float(cs.length.sum())
+    if not total > 0:
+        return np.zeros((0, 3)), 0.0
+    edges = np.floor(np.cumsum(cs.length) * (n / total) + rng.uniform()).astype(np.int64)
+    edges[-1] = n  # guard against rounding in the cumulative sum
+    per = np.diff(edges, prepend=0)
+    keep = per > 0
+    cs_k = type(cs)(cs.lo[keep], cs.hi[keep], cs.count[keep], cs.length[keep])
+    pts = fill_columns(cs_k, xy[keep], per[keep], rng.random(n))
+    return pts, total * d * d
 
 
 def downsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
@@ -532,33 +665,38 @@ def live_cloud(
 ) -> Cloud:
     """A uniform random cloud of the workspace at ``orientation``, coloured for the viewer.
 
+    Points from :func:`sample_columns_stratified` (``n_points // 2`` jittered exact columns;
+    every point exactly feasible, density uniform in volume); ``volume_mm3`` is its stratified
+    column estimate.
+
     ``color_by="margin"`` evaluates the normalised min margin at every point;
-    ``color_by="tilt"`` computes :func:`max_tilt` (rz = the cloud's rz) exactly at
-    ``tilt_samples`` of the points and gives every other point its nearest sample's value.
+    ``color_by="tilt"`` computes :func:`max_tilt` (rz = the cloud's rz) exactly at about
+    ``tilt_samples`` of the points (one random point per occupied voxel, the voxel size tuned
+    to within 5 % of that count) and gives every other point the value of the nearest sample
+    in its own or the 26 neighbouring voxels.
     """
     t0 = time.perf_counter()
     orientation = tuple(float(a) for a in orientation)
-    pts, volume = sample_uniform(geom, orientation, n_points, seed=seed, return_volume=True)
+    if color_by not in ("margin", "tilt"):
+        raise ValueError(f"color_by must be 'margin' or 'tilt', got {color_by!r}")
+    pts, volume = sample_columns_stratified(geom, orientation, n_points, seed=seed)
     if color_by == "margin":
         values = margins_at(leg_sets(geom, orientation), pts, geom.stroke)
-    elif color_by == "tilt":
-        values = _tilt_values(geom, pts, orientation[2], tilt_samples, seed)
     else:
-        raise ValueError(f"color_by must be 'margin' or 'tilt', got {color_by!r}")
+        values = _tilt_values(geom, pts, orientation[2], tilt_samples, seed, volume)
     return Cloud(pts, values, color_by, volume, orientation, time.perf_counter() - t0)
 
 
-def _tilt_values(geom, pts, rz, n_samples, seed) -> np.ndarray:
+def _tilt_values(geom, pts, rz, n_samples, seed, volume=None) -> np.ndarray:
     if len(pts) == 0:
         return np.zeros(0)
     if len(pts) <= n_samples:
         return max_tilt(geom, pts, rz=rz)
-    from scipy.spatial import cKDTree
+    from hexview._workspace.voxels import nearest_sample_values, voxel_samples
 
-    sub = downsample(pts, n_samples, seed=seed)
-    vals = max_tilt(geom, sub, rz=rz)
-    _, idx = cKDTree(sub).query(pts, k=1)
-    return vals[idx]
+    vs = voxel_samples(pts, n_samples, volume=volume, seed=seed)
+    vals = max_tilt(geom, pts[vs.index], rz=rz)
+    return nearest_sample_values(pts, vs, vals)
 
 
 # -- orientation workspace ------------------------------------------------------------------

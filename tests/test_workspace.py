@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 from hexview import workspace as ws
-from hexview._workspace.lines import INNER, OUTER, leg_sets, line_sets
+from hexview._workspace.lines import (
+    EXACT,
+    INNER,
+    OUTER,
+    column_sets,
+    leg_sets,
+    line_sets,
+    margins_at,
+)
+from hexview._workspace.voxels import nearest_sample_values, voxel_samples
 from hexview.constraints import feasible, min_normalized_margin
 from hexview.export import colors_from_values, export_cloud, export_mesh
 from hexview.geometry import build_classic_6_6
@@ -24,6 +33,14 @@ def tilted(geom):
     """Non-vertical base axes and moving platform axes: the general cone path."""
     return geom.replace(base_axes=np.tile([0.1, 0.05, 1.0], (6, 1)),
                         platform_axes=np.tile([0.05, -0.1, 1.0], (6, 1)))
+
+
+@pytest.fixture(scope="module")
+def splayed(geom):
+    """Base axes splayed 45° outwards, θ = 50°: tilted cones whose nappes reach below u = 0."""
+    b = geom.base_joints[:, :2] / np.linalg.norm(geom.base_joints[:, :2], axis=1)[:, None]
+    axes = np.c_[b * np.sin(np.radians(45.0)), np.full(6, np.cos(np.radians(45.0)))]
+    return geom.replace(base_axes=axes, max_inclination=50.0)
 
 
 def _inside(t, lo, hi, n):
@@ -232,3 +249,190 @@ def test_cli_json(tmp_path, capsys):
     assert out.exists()
     assert main(["workspace", "--geometry", str(path), "--step", "-1"]) == 2
     assert "--step must be positive" in capsys.readouterr().err
+
+
+# -- fast paths -----------------------------------------------------------------------------
+def _lengths(lo, hi, n):
+    return ws._lengths(lo, hi, n)
+
+
+@pytest.mark.parametrize("which", ["geom", "tilted", "splayed", "far"])
+@pytest.mark.parametrize("mode", [EXACT, INNER, OUTER])
+def test_vertical_fast_path_matches_general_kernel(request, geom, which, mode):
+    if which == "far":  # all base axes 62° from +z towards +y: +z outside the cones
+        g = geom.replace(base_axes=np.tile([0.0, np.sin(np.radians(62)),
+                                            np.cos(np.radians(62))], (6, 1)),
+                         max_inclination=70.0)
+    else:
+        g = request.getfixturevalue(which)
+    ori = (2.0, -1.0, 7.0) if which in ("geom", "tilted") else (1.0, 0.0, 2.0)
+    sets = leg_sets(g, ori)
+    assert sets.vertical == (which == "geom")
+    assert sets.vertical_cosines(0.7, mode) is not None  # tilted axes: the quadratic path
+    rng = np.random.default_rng(5)
+    origins = np.c_[rng.uniform(-70, 70, (4000, 2)), rng.uniform(-5, 5, 4000)]
+    lo, hi, n = line_sets(sets, origins, pad=0.7, mode=mode)
+    glo, ghi, gn = line_sets(sets, origins, pad=0.7, mode=mode, fast=False)
+    assert n.sum() > 100
+    assert np.array_equal(n, gn)
+    k = lo.shape[1]
+    assert k == 1 or gn.max() > 1  # wide arrays only when the general kernel found 2 pieces
+    valid = np.arange(k)[None, :] < n[:, None]
+    np.testing.assert_allclose(lo[valid], glo[:, :k][valid], atol=1e-9)
+    np.testing.assert_allclose(hi[valid], ghi[:, :k][valid], atol=1e-9)
+    # and pointwise against the constraints themselves
+    t = np.linspace(-60, 60, 241)
+    sub = origins[:300]
+    pts = sub[:, None, :] + t[:, None] * np.array([0.0, 0.0, 1.0])
+    if mode == EXACT:
+        truth = feasible(g, np.concatenate([pts, np.broadcast_to(np.array(ori), pts.shape)], -1))
+        assert truth.sum() > 100
+        assert np.array_equal(_inside(t, lo[:300], hi[:300], n[:300]), truth)
+
+
+def test_vertical_fast_path_declines_outside_its_conditions(geom):
+    wide = geom.replace(max_inclination=95.0)
+    assert leg_sets(wide).vertical_cosines() is None
+    assert leg_sets(geom).vertical_cosines() is not None
+    # a tilted axis (nearly) along the cone surface: degenerate quadratic
+    edge = geom.replace(base_axes=np.tile([0.0, np.sin(np.radians(30)), np.cos(np.radians(30))],
+                                          (6, 1)))
+    assert leg_sets(edge).vertical_cosines() is None
+    cs = column_sets(leg_sets(edge), np.zeros((3, 2)), pad=0.3)  # the general kernel instead
+    assert cs.lo.shape[1] > 1
+
+
+@pytest.mark.parametrize("which", ["geom", "tilted", "splayed"])
+def test_fused_column_sets_match_line_sets(request, which):
+    g = request.getfixturevalue(which)
+    sets = leg_sets(g, (1.0, 0.5, -4.0))
+    rng = np.random.default_rng(6)
+    xy = rng.uniform(-70, 70, (3000, 2))
+    cs = column_sets(sets, xy, pad=0.4)
+    o = np.c_[xy, np.zeros(len(xy))]
+    general = column_sets(sets, xy, pad=0.4, fast=False)
+    for got, mode in ((cs.length, EXACT), (cs.length_inner, INNER), (cs.length_outer, OUTER)):
+        ref = _lengths(*line_sets(sets, o, pad=0.4, mode=mode, fast=False))
+        np.testing.assert_allclose(got, ref, atol=1e-9)
+    np.testing.assert_allclose(general.length_outer, cs.length_outer, atol=1e-9)
+    assert (cs.length_inner <= cs.length + 1e-12).all()
+    assert (cs.length <= cs.length_outer + 1e-12).all()
+    plain = column_sets(sets, xy)
+    assert plain.length_inner is None and np.array_equal(plain.length, cs.length)
+
+
+@pytest.mark.parametrize("which", ["geom", "tilted"])
+def test_extent_branch_and_bound_equals_every_line(request, which):
+    g = request.getfixturevalue(which)
+    ori = (1.0, -2.0, 8.0) if which == "geom" else (0.5, 0.0, 1.0)
+    sets = leg_sets(g, ori)
+    box = ws.bounding_box(g, ori)
+    step = 1.0
+    for axis in (0, 1):
+        others = [a for a in range(3) if a != axis]
+        u = ws._cell_centres(*box[others[0]], step)
+        v = ws._cell_centres(*box[others[1]], step)
+        gu, gv = np.meshgrid(u, v, indexing="ij")
+        o = np.zeros((gu.size, 3))
+        o[:, others[0]], o[:, others[1]] = gu.ravel(), gv.ravel()
+        e = np.eye(3)[axis]
+        lo, hi, n = line_sets(sets, o, direction=e)
+        hit = n > 0
+        top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
+        full = (lo[hit, 0].min(), top[hit].max())
+        assert ws._extent_along(sets, box, axis, step) == pytest.approx(full, abs=1e-12)
+
+
+def test_optional_bound_and_extents(geom):
+    ori = (1.0, -2.0, 8.0)
+    full = ws.translational_workspace(geom, ori, step=1.0, max_points=10)
+    fast = ws.translational_workspace(geom, ori, step=1.0, max_points=10, error_bound=False,
+                                      exact_extents=False)
+    assert fast.volume_mm3 == full.volume_mm3 and fast.n_grid_points == full.n_grid_points
+    assert fast.volume_error_mm3 is None and fast.volume_bounds_mm3 is None
+    assert fast.to_json()["volume_error_mm3"] is None
+    assert fast.extent["z"] == full.extent["z"]
+    for a in "xy":  # column extents (cell edges of the outermost non-empty columns): ~ a cell
+        np.testing.assert_allclose(fast.extent[a], full.extent[a], atol=1.0)
+    assert full.info["error_bound"] and not fast.info["exact_extents"]
+
+
+def test_general_cone_exact_volume_matches_monte_carlo(tilted):
+    ori = (0.5, 0.0, 1.0)
+    m = ws.translational_workspace(tilted, ori, step=1.0, max_points=10)
+    box = ws.bounding_box(tilted, ori)
+    rng = np.random.default_rng(8)
+    n = 400_000
+    p = rng.uniform(box[:, 0], box[:, 1], (n, 3))
+    frac = feasible(tilted, np.c_[p, np.tile(ori, (n, 1))]).mean()
+    v_box = np.prod(box[:, 1] - box[:, 0])
+    mc, se = frac * v_box, np.sqrt(frac * (1 - frac) / n) * v_box
+    assert abs(m.volume_mm3 - mc) < max(4 * se, 0.01 * mc)
+    lo, hi = m.volume_bounds_mm3
+    assert lo <= m.volume_mm3 <= hi
+
+
+@pytest.mark.parametrize("ori", [(0.0, 0.0, 0.0), (3.0, -2.0, 15.0)])
+def test_stratified_columns_feasible_uniform_and_volume(geom, ori):
+    pts, vol = ws.sample_columns_stratified(geom, ori, n=40_000, seed=4)
+    assert pts.shape == (40_000, 3)
+    assert feasible(geom, np.c_[pts, np.tile(ori, (len(pts), 1))]).all()
+    exact = ws.translational_workspace(geom, ori, step=0.5, max_points=10)
+    assert vol == pytest.approx(exact.volume_mm3, rel=0.005)
+    # uniform in volume: fractions of points in half-spaces match the exact column volumes
+    box = ws.bounding_box(geom, ori)
+    cols = ws._columns(ws._cell_centres(*box[0], 0.5), ws._cell_centres(*box[1], 0.5))
+    cs = column_sets(leg_sets(geom, ori), cols)
+    seg = cs.length
+    below = np.where(cs.count > 0, np.clip(np.minimum(cs.hi[:, 0], 0.0) - cs.lo[:, 0], 0, None),
+                     0.0)
+    frac_z = below.sum() / seg.sum()
+    frac_x = seg[cols[:, 0] < 0].sum() / seg.sum()
+    tol = 4 * np.sqrt(0.25 / len(pts))  # points are correlated within a column: be generous
+    assert abs((pts[:, 2] < 0).mean() - frac_z) < tol
+    assert abs((pts[:, 0] < 0).mean() - frac_x) < tol
+
+
+def test_live_cloud_any_orientation_and_margin_kernel(geom, tilted):
+    for ori in [(0.0, 0.0, 0.0), (-4.0, 3.0, -8.0), (2.0, 2.0, -20.0)]:
+        cloud = ws.live_cloud(geom, ori, n_points=20_000, seed=1)
+        assert cloud.points.shape == (20_000, 3) and cloud.orientation == ori
+        poses = np.c_[cloud.points, np.tile(ori, (len(cloud.points), 1))]
+        np.testing.assert_allclose(cloud.values, min_normalized_margin(geom, poses), atol=1e-12)
+        assert cloud.seconds > 0
+    # two cones per leg (moving platform axes): the fused single-acos margin still agrees
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(-30, 30, (5000, 3))
+    ori = (0.5, 0.0, 1.0)
+    np.testing.assert_allclose(
+        margins_at(leg_sets(tilted, ori), pts, tilted.stroke),
+        min_normalized_margin(tilted, np.c_[pts, np.tile(ori, (len(pts), 1))]), atol=1e-12)
+    empty = ws.live_cloud(geom, (0.0, 0.0, 80.0), n_points=1000)
+    assert empty.points.shape == (0, 3) and empty.volume_mm3 == 0.0
+
+
+def test_voxel_nearest_samples_match_kdtree(geom):
+    from scipy.spatial import cKDTree
+
+    pts, vol = ws.sample_columns_stratified(geom, n=30_000, seed=3)
+    vs = voxel_samples(pts, 800, volume=vol, seed=0)
+    assert abs(len(vs.index) - 800) <= 0.05 * 800
+    assert len(np.unique(vs.index)) == len(vs.index)
+    sub = pts[vs.index]
+    values = np.arange(len(sub), dtype=float)
+    got = nearest_sample_values(pts, vs, values)
+    _, idx = cKDTree(sub).query(pts)
+    agree = got == values[idx]
+    assert agree.mean() > 0.999
+    # where they differ, the voxel pick is a near tie
+    d_got = np.linalg.norm(pts - sub[got.astype(int)], axis=1)
+    d_best = np.linalg.norm(pts - sub[idx], axis=1)
+    assert (d_got <= d_best * 1.5 + 1e-12).all()
+
+
+def test_tilt_colours_are_exact_at_the_samples(geom):
+    cloud = ws.live_cloud(geom, n_points=6000, color_by="tilt", tilt_samples=200, seed=2)
+    vs = voxel_samples(cloud.points, 200, volume=cloud.volume_mm3, seed=2)
+    exact = ws.max_tilt(geom, cloud.points[vs.index])
+    np.testing.assert_array_equal(cloud.values[vs.index], exact)
+    assert np.isfinite(cloud.values).all() and (cloud.values >= 0).all()

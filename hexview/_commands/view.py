@@ -24,8 +24,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="port (default 8080; if taken, the next free one is used and printed)")
     p.add_argument("--out-dir", type=Path, metavar="DIR",
                    help="initial folder for screenshots and exports (default ./hexview_out)")
-    p.add_argument("--points", type=int, default=50_000, metavar="N",
-                   help="samples of the live workspace cloud (default 50000; more is denser "
+    p.add_argument("--points", type=int, default=100_000, metavar="N",
+                   help="samples of the live workspace cloud (default 100000; more is denser "
                    "but slower to recompute when the orientation changes)")
     p.add_argument("--no-hdri", action="store_true",
                    help="plain lighting instead of the HDRI environment map (much faster "

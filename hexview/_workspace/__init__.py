@@ -1,1 +1,2 @@
-"""Internals of :mod:`hexview.workspace`: exact line sets, tilt rays, marching tetrahedra."""
+"""Internals of :mod:`hexview.workspace`: exact line sets, tilt rays, marching tetrahedra and
+voxel sampling."""

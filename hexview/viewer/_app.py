@@ -81,8 +81,8 @@ class HexapodViewer:
         Use viser's HDRI environment lighting. Turn off on software WebGL (CI): it costs
         5–10 s before the first frame there.
     cloud_points : int
-        Samples for the live workspace cloud (50k: about 60 ms per recompute on a loaded
-        2-core machine, inside the 100 ms live budget; 100k took 110–550 ms there).
+        Samples for the live workspace cloud (100k: about 15–20 ms per recompute on a loaded
+        2-core machine, inside the 100 ms live budget; see docs/workspace.md).
     panels : sequence of PanelFactory, optional
         GUI panels to build, in order; default :data:`DEFAULT_PANELS`. More can be added later
         with :meth:`add_panel`.
@@ -99,7 +99,7 @@ class HexapodViewer:
         out_dir: str | os.PathLike | None = None,
         state_file: str | os.PathLike | None = None,
         hdri: bool = True,
-        cloud_points: int = 50_000,
+        cloud_points: int = 100_000,
         panels: Sequence[PanelFactory] | None = None,
         server: viser.ViserServer | None = None,
         label: str = "hexview",

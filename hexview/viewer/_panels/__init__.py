@@ -3,20 +3,25 @@
 
 from __future__ import annotations
 
+from hexview.viewer._panels.controller import ControllerPanel
 from hexview.viewer._panels.export import ExportPanel
 from hexview.viewer._panels.geometry import GeometryPanel
 from hexview.viewer._panels.pose import PosePanel
 from hexview.viewer._panels.readout import ReadoutPanel
+from hexview.viewer._panels.trajectory import TrajectoryPanel
 from hexview.viewer._panels.workspace import WorkspacePanel
 
 __all__ = [
     "DEFAULT_PANELS",
+    "ControllerPanel",
     "ExportPanel",
     "GeometryPanel",
     "PosePanel",
     "ReadoutPanel",
+    "TrajectoryPanel",
     "WorkspacePanel",
 ]
 
 #: Panels a default viewer builds, top to bottom.
-DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, ExportPanel)
+DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, ExportPanel,
+                  TrajectoryPanel, ControllerPanel)

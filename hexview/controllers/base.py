@@ -1,0 +1,424 @@
+"""The controller adapter protocol, its states and its latched faults.
+
+Every adapter (simulated, PI GCS, future ones) derives from :class:`ControllerAdapter`, which
+owns the parts that must behave the same everywhere:
+
+* every setpoint goes through :meth:`ControllerAdapter.send_setpoint`, which runs the
+  adapter's own :class:`~hexview.controllers.safety.SetpointChecker` *before* the transport
+  sees it — whatever the planner said;
+* a fault (limit violation, watchdog, lost connection, controller error, e-stop) is *latched*:
+  the adapter stops the machine, keeps the :class:`Fault` and refuses motion until
+  :meth:`ControllerAdapter.reset`;
+* :meth:`ControllerAdapter.estop` may be called from any thread (CLI signal handler, viewer,
+  watchdog) at any time.
+
+Units: mm, degrees, seconds; poses ``(x, y, z, rx, ry, rz)`` with R = Rz·Ry·Rx (DESIGN.md §1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import threading
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hexview.controllers.safety import SafetyLimits, SafetyViolation, SetpointChecker
+from hexview.geometry import Geometry
+
+if TYPE_CHECKING:  # pragma: no cover
+    from hexview.controllers.streaming import StreamResult
+
+__all__ = [
+    "ControllerAdapter",
+    "ControllerFault",
+    "ControllerState",
+    "Fault",
+    "FaultKind",
+    "Feedback",
+]
+
+
+class ControllerState(enum.Enum):
+    """Where an adapter is in its life cycle."""
+
+    DISCONNECTED = "disconnected"
+    READY = "ready"  #: connected, no fault, not streaming
+    STREAMING = "streaming"
+    FAULT = "fault"  #: a latched fault; motion refused until reset()
+
+
+class FaultKind(enum.Enum):
+    """Why motion stopped."""
+
+    SETPOINT_LIMIT = "setpoint_limit"  #: stroke / inclination / travel / bad number
+    LEG_VELOCITY = "leg_velocity"  #: consecutive setpoints too far apart in time
+    WATCHDOG = "watchdog"  #: the setpoint stream starved
+    CONNECTION_LOST = "connection_lost"
+    CONTROLLER_ERROR = "controller_error"  #: the controller reported an error (GCS ERR? etc.)
+    ESTOP = "estop"  #: emergency stop from the API, the CLI (Ctrl-C) or the viewer
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A latched fault: what happened, when, and what was done about it.
+
+    Attributes
+    ----------
+    kind : FaultKind
+    message : str
+        One human-readable sentence (names the leg, constraint, margin, error code …).
+    time : float
+        Wall-clock time of the fault, s since the epoch.
+    setpoint_index : int or None
+        Index of the offending / last setpoint in the stream, when streaming.
+    stopped : bool
+        True when a stop command reached the machine after the fault.
+    detail : dict
+        Machine-readable extras (e.g. ``{"leg": 3, "constraint": "stroke_high",
+        "margin": -0.2}`` or ``{"gcs_error": 7}``).
+    """
+
+    kind: FaultKind
+    message: str
+    time: float = field(default_factory=time.time)
+    setpoint_index: int | None = None
+    stopped: bool = False
+    detail: Mapping[str, Any] = field(default_factory=dict)
+
+    def describe(self) -> str:
+        where = f" at setpoint {self.setpoint_index}" if self.setpoint_index is not None else ""
+        stop = "machine stopped" if self.stopped else "stop NOT confirmed"
+        return f"{self.kind.value}{where}: {self.message} ({stop})"
+
+
+class ControllerFault(RuntimeError):
+    """Raised when motion is refused or aborted; ``.fault`` holds the latched :class:`Fault`."""
+
+    def __init__(self, fault: Fault) -> None:
+        super().__init__(fault.describe())
+        self.fault = fault
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """One feedback sample.
+
+    Attributes
+    ----------
+    t : float
+        Time of the sample, s (the adapter's clock: monotonic for real hardware, simulated
+        time for the simulator).
+    meas_legs : (6,) array or None, mm
+        Measured leg lengths (encoders), or derived from the measured pose by IK when the
+        controller reports a pose only (PI).
+    meas_pose : (6,) array or None, mm/deg
+        Pose reported by the controller, converted to hexview's convention.
+    ext_pose : (6,) array or None, mm/deg
+        Externally measured pose (metrology), when the adapter has one.
+    on_target : bool or None
+        The controller says the axes reached their targets.
+    """
+
+    t: float
+    meas_legs: np.ndarray | None = None
+    meas_pose: np.ndarray | None = None
+    ext_pose: np.ndarray | None = None
+    on_target: bool | None = None
+
+
+class ControllerAdapter(ABC):
+    """Base class of all controller adapters.
+
+    Subclasses implement the transport hooks ``_connect``, ``_disconnect``, ``_send``,
+    ``_read_feedback``, ``_halt`` (controlled stop) and ``_hard_stop`` (e-stop). They must not
+    override :meth:`send_setpoint`, :meth:`estop` or :meth:`reset`.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The machine model the safety checker uses (stroke, inclination limits).
+    limits : SafetyLimits, optional
+        Leg-speed limit and tolerances of the independent setpoint check.
+    """
+
+    #: Short name used in recordings' metadata (e.g. ``"sim"``, ``"pi"``).
+    kind: str = "abstract"
+
+    def __init__(self, geometry: Geometry, limits: SafetyLimits | None = None) -> None:
+        self.geometry = geometry
+        self.limits = limits or SafetyLimits()
+        self.checker = SetpointChecker(geometry, self.limits)
+        self._fault: Fault | None = None
+        self._connected = False
+        self._streaming = False
+        self._lock = threading.RLock()  # serialises transport access
+        self._state_lock = threading.Lock()  # guards the latched fault
+        self._stop_lock = threading.Lock()  # one hard stop at a time
+        self._last_stop_ok = False
+        self._last_setpoint: np.ndarray | None = None
+
+    # -- state -----------------------------------------------------------------------------
+    @property
+    def state(self) -> ControllerState:
+        if self._fault is not None:
+            return ControllerState.FAULT
+        if not self._connected:
+            return ControllerState.DISCONNECTED
+        return ControllerState.STREAMING if self._streaming else ControllerState.READY
+
+    @property
+    def fault(self) -> Fault | None:
+        """The latched fault, or None."""
+        return self._fault
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    @property
+    def last_setpoint(self) -> np.ndarray | None:
+        """The last pose accepted and sent, mm/deg."""
+        return None if self._last_setpoint is None else self._last_setpoint.copy()
+
+    def describe(self) -> str:
+        """A one-line description of the adapter and its target (for metadata)."""
+        return self.kind
+
+    # -- life cycle --------------------------------------------------------------------------
+    def connect(self) -> None:
+        """Open the connection and prime the safety checker with the measured pose."""
+        with self._lock:
+            self._connect()
+            self._connected = True
+            self._prime()
+
+    def disconnect(self) -> None:
+        """Close the connection (does not move the machine). Safe to call twice."""
+        with self._lock:
+            self._streaming = False
+            if self._connected:
+                try:
+                    self._disconnect()
+                finally:
+                    self._connected = False
+
+    def __enter__(self) -> ControllerAdapter:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    def _prime(self) -> None:
+        fb = self._read_feedback()
+        pose = fb.meas_pose
+        if pose is None and fb.meas_legs is not None:
+            from hexview.kinematics import forward_kinematics
+
+            pose = forward_kinematics(self.geometry, fb.meas_legs).poses
+        self.checker.prime(None if pose is None else np.asarray(pose, float), fb.t)
+
+    def home(self, timeout: float = 60.0) -> None:
+        """Move to the home pose with the controller's own point-to-point motion and wait.
+
+        Raises
+        ------
+        ControllerFault
+            If a fault is latched or the move fails.
+        """
+        self._require_motion_allowed()
+        home = np.zeros(6)
+        try:
+            self.checker.check_static(home)
+        except SafetyViolation as exc:  # pragma: no cover - home is feasible by validation
+            self._latch(exc.kind, str(exc), detail=exc.detail)
+        self._guard(lambda: self._home(timeout))
+        self._prime()
+
+    def reset(self) -> None:
+        """Clear a latched fault after the cause is understood; re-primes the safety checker
+        with the measured pose (reconnecting first if the connection was lost)."""
+        with self._lock:
+            try:
+                self._reset_transport()
+            except Exception as exc:  # noqa: BLE001 - stays faulted, says why
+                kind, message, detail = self._classify(exc)
+                self._fault = Fault(kind, f"reset failed: {message}", detail=detail)
+                raise ControllerFault(self._fault) from exc
+            self._fault = None
+            self._streaming = False
+            if self._connected:
+                self._prime()
+
+    # -- motion ------------------------------------------------------------------------------
+    def send_setpoint(self, pose: np.ndarray, t: float, index: int | None = None) -> None:
+        """Check one setpoint independently and, if it passes, send it to the controller.
+
+        Parameters
+        ----------
+        pose : (6,) array, mm/deg
+        t : float, s
+            The setpoint's time on the trajectory's clock; the leg-velocity check uses the
+            difference to the previous accepted setpoint (or to the measured pose at priming).
+        index : int, optional
+            Setpoint index for the fault report.
+
+        Raises
+        ------
+        ControllerFault
+            If a fault is latched already, or this setpoint violates a limit (the fault is
+            latched and the machine is stopped), or the transport fails.
+        """
+        self._require_motion_allowed()
+        pose = np.asarray(pose, dtype=float)
+        try:
+            self.checker.check(pose, t)
+        except SafetyViolation as exc:
+            self._latch(exc.kind, str(exc), index=index, detail=exc.detail)
+        self._guard(lambda: self._send(pose, float(t)), index)
+        self.checker.accept(pose, t)
+        self._last_setpoint = pose.copy()
+
+    def read_feedback(self) -> Feedback:
+        """One feedback sample (raises :class:`ControllerFault` on a transport failure)."""
+        if not self._connected:
+            raise ControllerFault(self._fault or Fault(FaultKind.CONNECTION_LOST, "not connected"))
+        return self._guard(self._read_feedback)
+
+    def stop(self) -> None:
+        """Controlled stop (decelerate and hold); does not latch a fault."""
+        with self._lock:
+            self._streaming = False
+            if self._connected:
+                self._guard(self._halt)
+
+    def estop(self, reason: str = "emergency stop requested") -> Fault:
+        """Emergency stop: stop the machine now, latch an ESTOP fault (unless another fault is
+        latched already) and return the latched fault. Callable from any thread."""
+        return self.trip(FaultKind.ESTOP, reason)
+
+    def trip(
+        self,
+        kind: FaultKind,
+        message: str,
+        index: int | None = None,
+        detail: Mapping[str, Any] | None = None,
+    ) -> Fault:
+        """Latch a fault of the given kind (watchdog, e-stop …) and stop the machine; an earlier
+        fault stays the latched one. Never raises.
+
+        The fault is latched *before* the stop is attempted, so a concurrent failure in the
+        streaming thread cannot take its place, and with the stop lock held, so a thread that
+        sees the fault and calls :meth:`wait_for_stop` learns the stop's outcome. Only one
+        stop runs at a time: a second caller (e.g. the streaming thread failing *because* the
+        watchdog aborted its socket) waits for it instead of starting an interfering one."""
+        owner = self._stop_lock.acquire(blocking=False)
+        try:
+            with self._state_lock:
+                self._streaming = False
+                if self._fault is None:
+                    self._fault = Fault(kind, message, setpoint_index=index, stopped=False,
+                                        detail=dict(detail or {}))
+                mine = self._fault
+            if owner:
+                stopped = self._try_hard_stop()
+                self._last_stop_ok = stopped
+            else:
+                with self._stop_lock:
+                    stopped = self._last_stop_ok
+            with self._state_lock:
+                if stopped and self._fault is mine and not mine.stopped:
+                    self._fault = dataclasses.replace(mine, stopped=True)
+                return self._fault
+        finally:
+            if owner:
+                self._stop_lock.release()
+
+    def wait_for_stop(self, timeout: float = 5.0) -> bool:
+        """Wait until no stop is in progress in another thread (True) or the timeout passes."""
+        if self._stop_lock.acquire(timeout=timeout):
+            self._stop_lock.release()
+            return True
+        return False
+
+    def stream(self, validated: Any, **options: Any) -> StreamResult:
+        """Stream a :class:`hexview.trajectory.ValidatedTrajectory` (the only accepted type);
+        see :func:`hexview.controllers.streaming.stream_trajectory` for the options."""
+        from hexview.controllers.streaming import stream_trajectory
+
+        return stream_trajectory(self, validated, **options)
+
+    # -- internals ---------------------------------------------------------------------------
+    def _require_motion_allowed(self) -> None:
+        if self._fault is not None:
+            raise ControllerFault(self._fault)
+        if not self._connected:
+            raise ControllerFault(Fault(FaultKind.CONNECTION_LOST, "not connected"))
+
+    def _latch(
+        self,
+        kind: FaultKind,
+        message: str,
+        index: int | None = None,
+        detail: Mapping[str, Any] | None = None,
+    ) -> None:
+        fault = self.trip(kind, message, index, detail)
+        raise ControllerFault(fault)
+
+    def _try_hard_stop(self) -> bool:
+        try:
+            return bool(self._hard_stop())
+        except Exception:  # noqa: BLE001 - a stop attempt must never raise
+            return False
+
+    def _guard(self, fn: Any, index: int | None = None) -> Any:
+        """Run a transport call; translate its failures into latched faults."""
+        try:
+            with self._lock:
+                return fn()
+        except ControllerFault:
+            raise
+        except Exception as exc:  # noqa: BLE001 - classified by the subclass
+            kind, message, detail = self._classify(exc)
+            self._latch(kind, message, index, detail)
+
+    def _classify(self, exc: Exception) -> tuple[FaultKind, str, dict]:
+        """Map a transport exception to a fault; subclasses refine this."""
+        if isinstance(exc, (ConnectionError, OSError, TimeoutError)):
+            return FaultKind.CONNECTION_LOST, f"connection failed: {exc}", {}
+        return FaultKind.CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}", {}
+
+    def _reset_transport(self) -> None:
+        """Hook: clear controller-side error state / reconnect (default: nothing)."""
+        return None
+
+    def _home(self, timeout: float) -> None:
+        raise NotImplementedError(f"{type(self).__name__} cannot home")
+
+    @abstractmethod
+    def _connect(self) -> None: ...
+
+    @abstractmethod
+    def _disconnect(self) -> None: ...
+
+    @abstractmethod
+    def _send(self, pose: np.ndarray, t: float) -> None:
+        """Send one already-checked setpoint (mm/deg, hexview convention) for time t (s)."""
+
+    @abstractmethod
+    def _read_feedback(self) -> Feedback: ...
+
+    @abstractmethod
+    def _halt(self) -> None:
+        """Controlled stop."""
+
+    @abstractmethod
+    def _hard_stop(self) -> bool:
+        """Stop now, whatever the state (called from any thread; may reconnect); return True
+        when the stop reached the machine."""

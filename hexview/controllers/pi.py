@@ -1,0 +1,376 @@
+"""Adapter for PI hexapod controllers (C-887 class) over TCP, through PI's ``pipython``.
+
+``pipython`` (PI's licence, optional extra ``hexview[pi]``) is used with its pure-Python
+``PISocket`` gateway, so PI's native GCS library is not needed. Streaming sends ``MOV`` of all
+six axes at a modest rate (default 50 Hz) with the system velocity ``VLS`` set, the
+controller's own trajectory generator interpolating between setpoints; feedback is ``POS?``
+(pose), motion state ``ONT?`` / ``#5``; pipython sends ``ERR?`` after every command and raises
+``GCSError`` for a non-zero code, which this adapter turns into a latched
+:class:`~hexview.controllers.base.Fault`.
+
+Orientation conventions: hexview's ``rx, ry, rz`` compose R = Rz·Ry·Rx about fixed axes;
+PI's ``U, V, W`` are applied U→V→W about moving axes, R = Rx(U)·Ry(V)·Rz(W). The adapter
+converts through the rotation matrix (:func:`pi_from_pose`, :func:`pose_from_pi`).
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from hexview.controllers.base import ControllerAdapter, FaultKind, Feedback
+from hexview.controllers.safety import SafetyLimits
+from hexview.geometry import Geometry
+from hexview.kinematics import leg_lengths, rotation_from_angles
+
+__all__ = [
+    "PIController",
+    "pi_from_pose",
+    "pose_from_pi",
+    "uvw_from_rotation",
+    "rotation_from_uvw",
+]
+
+PI_AXES = ("X", "Y", "Z", "U", "V", "W")
+DEG = np.pi / 180.0
+#: GCS error codes the adapter names in its messages.
+GCS_ERRORS = {2: "unknown command", 5: "servo off", 7: "position out of limits",
+              10: "controller was stopped by command", 15: "invalid axis identifier"}
+
+
+# -- orientation conversion -------------------------------------------------------------------
+def rotation_from_uvw(uvw_deg: np.ndarray) -> np.ndarray:
+    """PI's R = Rx(U)·Ry(V)·Rz(W) from ``(..., 3)`` angles in degrees."""
+    a = np.asarray(uvw_deg, dtype=float) * DEG
+    cu, cv, cw = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
+    su, sv, sw = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
+    r = np.empty(a.shape[:-1] + (3, 3))
+    r[..., 0, 0] = cv * cw
+    r[..., 0, 1] = -cv * sw
+    r[..., 0, 2] = sv
+    r[..., 1, 0] = cu * sw + su * sv * cw
+    r[..., 1, 1] = cu * cw - su * sv * sw
+    r[..., 1, 2] = -su * cv
+    r[..., 2, 0] = su * sw - cu * sv * cw
+    r[..., 2, 1] = su * cw + cu * sv * sw
+    r[..., 2, 2] = cu * cv
+    return r
+
+
+def uvw_from_rotation(rot: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rotation_from_uvw` for |V| < 90°, degrees."""
+    rot = np.asarray(rot, dtype=float)
+    u = np.arctan2(-rot[..., 1, 2], rot[..., 2, 2])
+    v = np.arcsin(np.clip(rot[..., 0, 2], -1.0, 1.0))
+    w = np.arctan2(-rot[..., 0, 1], rot[..., 0, 0])
+    return np.stack([u, v, w], axis=-1) / DEG
+
+
+def pi_from_pose(pose: np.ndarray) -> np.ndarray:
+    """hexview pose ``(x, y, z, rx, ry, rz)`` → PI ``(X, Y, Z, U, V, W)`` (same rotation)."""
+    pose = np.asarray(pose, dtype=float)
+    out = pose.copy()
+    out[..., 3:] = uvw_from_rotation(rotation_from_angles(pose[..., 3:]))
+    return out
+
+
+def pose_from_pi(values: np.ndarray) -> np.ndarray:
+    """PI ``(X, Y, Z, U, V, W)`` → hexview pose ``(x, y, z, rx, ry, rz)``."""
+    from hexview.kinematics import angles_from_rotation
+
+    values = np.asarray(values, dtype=float)
+    out = values.copy()
+    out[..., 3:] = angles_from_rotation(rotation_from_uvw(values[..., 3:]))
+    return out
+
+
+# -- transport --------------------------------------------------------------------------------
+def _gateway_class() -> type:
+    try:
+        from pipython.pidevice.interfaces.pisocket import PISocket
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError(
+            "the PI adapter needs PI's pipython package: pip install 'hexview[pi]'"
+        ) from exc
+
+    class _Gateway(PISocket):
+        """PISocket that waits in select() instead of spinning, reports a closed connection
+        at once (pipython's PISocket returns '' forever and waits for its timeout) and closes
+        idempotently (no 'Bad file descriptor' at garbage collection)."""
+
+        def read(self) -> str:
+            try:
+                ready, _, _ = select.select([self._socket], [], [], 0.005)
+                if not ready:
+                    return ""
+                data = self._socket.recv(2048)
+            except (BlockingIOError, InterruptedError):
+                return ""
+            except (OSError, ValueError) as exc:
+                self._connected = False
+                raise ConnectionError(
+                    f"connection to {self._host}:{self._port} lost: {exc}") from exc
+            if not data:
+                self._connected = False
+                raise ConnectionError(f"connection to {self._host}:{self._port} closed by peer")
+            return data.decode("cp1252", errors="ignore")
+
+        def send(self, msg: str) -> None:
+            try:
+                self._socket.sendall(msg.encode("cp1252"))
+            except (OSError, ValueError) as exc:
+                self._connected = False
+                raise ConnectionError(
+                    f"connection to {self._host}:{self._port} lost: {exc}") from exc
+
+        def flush(self) -> None:
+            try:
+                while select.select([self._socket], [], [], 0)[0]:
+                    if not self._socket.recv(2048):
+                        break
+            except OSError:
+                pass
+
+        def close(self) -> None:
+            if self._socket is None:
+                return
+            sock, self._socket = self._socket, None
+            self._connected = False
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            sock.close()
+
+        def abort(self) -> None:
+            """Shut the socket down under a blocked call (it then fails fast)."""
+            sock = self._socket
+            if sock is not None:
+                try:
+                    sock.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+
+    return _Gateway
+
+
+class PIController(ControllerAdapter):
+    """PI C-887-class hexapod controller over TCP (GCS 2 via pipython).
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Model of the machine the safety checker uses.
+    host : str
+    port : int
+        TCP port (the C-887 listens on 50000 by default).
+    limits : SafetyLimits, optional
+    velocity : float, mm/s
+        ``VLS`` system velocity set at connect (the controller's own profile between MOVs).
+        Should be at least the trajectory's top Cartesian speed, else the controller lags.
+    pivot : (3,) floats or None, mm
+        If given, ``SPI R S T`` is set at connect. It must put PI's pivot where hexview's
+        platform-frame origin is (check on the real machine).
+    timeout : float, s
+        I/O timeout of one GCS exchange; a silent connection fails after this.
+    use_travel_range : bool
+        Query ``TMN?`` / ``TMX?`` at connect and refuse setpoints outside (in PI's axes).
+
+    Examples
+    --------
+    >>> with PIController(geom, "192.168.0.10") as pi:   # doctest: +SKIP
+    ...     pi.stream(validated, rate_hz=50, out="rec.csv")
+    """
+
+    kind = "pi"
+
+    def __init__(
+        self,
+        geometry: Geometry,
+        host: str,
+        port: int = 50000,
+        limits: SafetyLimits | None = None,
+        velocity: float = 10.0,
+        pivot: Sequence[float] | None = None,
+        timeout: float = 1.0,
+        use_travel_range: bool = True,
+    ) -> None:
+        super().__init__(geometry, limits)
+        self.host, self.port = host, int(port)
+        self.velocity = float(velocity)
+        self.pivot = None if pivot is None else [float(v) for v in pivot]
+        self.timeout = float(timeout)
+        self.use_travel_range = use_travel_range
+        self.idn = ""
+        self.travel_min: np.ndarray | None = None
+        self.travel_max: np.ndarray | None = None
+        self._dev: Any = None
+        self._gateway: Any = None
+        self._t0 = time.monotonic()
+
+    def describe(self) -> str:
+        return f"pi://{self.host}:{self.port} {self.idn.strip()}".strip()
+
+    # -- transport hooks ---------------------------------------------------------------------
+    def _open(self) -> tuple[Any, Any]:
+        from pipython import GCSDevice
+
+        gw_cls = _gateway_class()
+        try:
+            gateway = gw_cls(host=self.host, port=self.port, autoconnect=False)
+            gateway._socket = socket.create_connection((self.host, self.port), self.timeout)
+            gateway._socket.setblocking(False)
+            gateway._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            gateway._connected = True
+            gateway.settimeout(int(self.timeout * 1000))
+        except OSError as exc:
+            raise ConnectionError(f"cannot connect to pi://{self.host}:{self.port}: {exc}") from exc
+        dev = GCSDevice(gateway=gateway)
+        return dev, gateway
+
+    def _connect(self) -> None:
+        dev, gateway = self._open()
+        self._dev, self._gateway = dev, gateway
+        try:
+            self.idn = dev.qIDN()
+            axes = list(dev.axes)
+            missing = [a for a in PI_AXES if a not in axes]
+            if missing:
+                raise ConnectionError(f"controller has no axes {missing} (SAI? = {axes})")
+            if self.use_travel_range:
+                lo, hi = dev.qTMN(list(PI_AXES)), dev.qTMX(list(PI_AXES))
+                self.travel_min = np.array([lo[a] for a in PI_AXES])
+                self.travel_max = np.array([hi[a] for a in PI_AXES])
+            dev.VLS(self.velocity)
+            if self.pivot is not None:
+                dev.SPI(["R", "S", "T"], self.pivot)
+        except Exception:
+            self._close_quietly()
+            raise
+
+    def _close_quietly(self) -> None:
+        gw, self._gateway, self._dev = self._gateway, None, None
+        if gw is not None:
+            gw.close()
+
+    def _disconnect(self) -> None:
+        self._close_quietly()
+
+    def _send(self, pose: np.ndarray, t: float) -> None:
+        values = pi_from_pose(pose)
+        if self.travel_min is not None and self.travel_max is not None:
+            bad = np.nonzero((values < self.travel_min) | (values > self.travel_max))[0]
+            if bad.size:
+                k = int(bad[0])
+                raise _Refused(
+                    f"axis {PI_AXES[k]} = {values[k]:.6g} is outside the controller's travel "
+                    f"range [{self.travel_min[k]:.6g}, {self.travel_max[k]:.6g}] (TMN?/TMX?)",
+                    {"axis": PI_AXES[k], "value": float(values[k])},
+                )
+        self._dev.MOV(list(PI_AXES), [float(v) for v in values])
+
+    def _read_feedback(self) -> Feedback:
+        pos = self._dev.qPOS(list(PI_AXES))
+        t = time.monotonic() - self._t0
+        values = np.array([pos[a] for a in PI_AXES])
+        pose = pose_from_pi(values)
+        return Feedback(t=t, meas_pose=pose, meas_legs=leg_lengths(self.geometry, pose))
+
+    def on_target(self) -> bool:
+        """``ONT?`` of all six axes."""
+        ont = self._guard(lambda: self._dev.qONT(list(PI_AXES)))
+        return all(bool(ont[a]) for a in PI_AXES)
+
+    def is_moving(self) -> bool:
+        """``#5`` motion status."""
+        moving = self._guard(lambda: self._dev.IsMoving(list(PI_AXES)))
+        return any(bool(moving[a]) for a in PI_AXES)
+
+    def move_possible(self, pose: np.ndarray) -> bool:
+        """``VMO?``: would the controller accept a move to this pose (hexview convention)?"""
+        values = pi_from_pose(pose)
+        return bool(self._guard(lambda: self._dev.qVMO(list(PI_AXES), [float(v) for v in values])))
+
+    def _halt(self) -> None:
+        self._dev.HLT(list(PI_AXES), noraise=True)
+
+    def _hard_stop(self) -> bool:
+        """``STP`` on the open connection; if that is busy or dead, abort it, reconnect once
+        and send ``STP`` there (a stale controller-side error 10 is read and cleared)."""
+        if self._dev is not None and self._lock.acquire(timeout=0.1):
+            try:
+                if self._gateway is not None:
+                    self._gateway.flush()  # drop a stale answer of an interrupted query
+                self._dev.STP(noraise=True)
+                return True
+            except Exception:  # noqa: BLE001 - fall through to a fresh connection
+                pass
+            finally:
+                self._lock.release()
+        if self._gateway is not None:
+            self._gateway.abort()  # unblock a call stuck on this socket
+        with self._lock:
+            self._close_quietly()
+            self._connected = False
+            try:
+                dev, gateway = self._open()
+            except Exception:  # noqa: BLE001
+                return False
+            try:
+                dev.STP(noraise=True)
+                self._dev, self._gateway = dev, gateway
+                self._connected = True
+                return True
+            except Exception:  # noqa: BLE001
+                gateway.close()
+                return False
+
+    def _reset_transport(self) -> None:
+        if self._dev is None:
+            self._connect()
+            self._connected = True
+            return
+        try:
+            self._dev.qERR()  # reads and clears a pending controller error (e.g. 10 after STP)
+        except Exception:  # noqa: BLE001 - a dead connection: reconnect
+            self._close_quietly()
+            self._connect()
+            self._connected = True
+
+    def _home(self, timeout: float) -> None:
+        self._dev.MOV(list(PI_AXES), [0.0] * 6)
+        deadline = time.monotonic() + timeout
+        while not all(self._dev.qONT(list(PI_AXES)).values()):
+            if time.monotonic() > deadline:
+                self._dev.HLT(list(PI_AXES), noraise=True)
+                raise TimeoutError(f"home not reached within {timeout:g} s")
+            time.sleep(0.02)
+
+    def _classify(self, exc: Exception) -> tuple[FaultKind, str, dict]:
+        if isinstance(exc, _Refused):
+            return FaultKind.SETPOINT_LIMIT, str(exc), exc.detail
+        try:
+            from pipython import GCSError
+        except ImportError:  # pragma: no cover
+            GCSError = ()  # type: ignore[assignment] # noqa: N806
+        if GCSError and isinstance(exc, GCSError):
+            code = int(getattr(exc, "val", 0))
+            if code < 0:  # pipython's own codes: -7 COM timeout, -1004 unexpected response …
+                return (FaultKind.CONNECTION_LOST,
+                        f"communication failed: GCS error {code} ({exc})", {"gcs_error": code})
+            what = GCS_ERRORS.get(code, str(exc))
+            return (FaultKind.CONTROLLER_ERROR, f"controller reported GCS error {code}: {what}",
+                    {"gcs_error": code})
+        return super()._classify(exc)
+
+
+class _Refused(Exception):
+    def __init__(self, message: str, detail: dict) -> None:
+        super().__init__(message)
+        self.detail = detail
+

@@ -1,0 +1,557 @@
+"""Streaming a validated trajectory to a controller adapter, with a watchdog and a recording.
+
+The loop resamples the trajectory at the stream rate, sends each setpoint through the
+adapter's :meth:`~hexview.controllers.base.ControllerAdapter.send_setpoint` (which runs the
+independent safety check), reads feedback, and appends one row per setpoint to the recording
+CSV of DESIGN.md §3, fsync'ed once per block. A watchdog thread trips the adapter (stop +
+latched ``watchdog`` fault) when no setpoint was sent for ``watchdog_timeout`` seconds; a
+transport failure trips it with ``connection_lost``; Ctrl-C (KeyboardInterrupt) or
+:meth:`Streamer.estop` from another thread trips it with ``estop``. In every case the
+recording is closed and a final row with ``event = fault:<kind>`` marks where it ended.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexview.controllers.base import (
+    ControllerAdapter,
+    ControllerFault,
+    Fault,
+    FaultKind,
+    Feedback,
+)
+from hexview.kinematics import leg_lengths
+from hexview.recording import CMD_LEGS, CMD_POSE, EXT_POSE, MEAS_LEGS, RecordingWriter
+
+__all__ = [
+    "MEAS_POSE",
+    "StreamHandle",
+    "StreamResult",
+    "Streamer",
+    "Watchdog",
+    "approach",
+    "recording_columns",
+    "resample",
+    "stream_trajectory",
+]
+
+#: Extra recording columns: the pose the controller reports (PI), hexview convention.
+MEAS_POSE = tuple(f"meas_{a}" for a in ("x", "y", "z", "rx", "ry", "rz"))
+
+
+@dataclass(frozen=True)
+class StreamResult:
+    """What a stream did.
+
+    Attributes
+    ----------
+    completed : bool
+        Every setpoint was sent and no fault was latched.
+    sent, planned : int
+        Setpoints sent / in the resampled trajectory.
+    fault : Fault or None
+        The latched fault that ended the stream.
+    interrupted : bool
+        Ended by Ctrl-C (KeyboardInterrupt).
+    duration_s : float
+        Wall time of the loop, s.
+    rate_hz : float
+        Stream rate asked for, Hz.
+    max_late_s : float
+        Largest lateness of a send against its deadline (real-time mode), s.
+    max_cycle_s : float
+        Longest send + feedback cycle, s.
+    recording : Path or None
+    rows : int
+        Rows in the recording.
+    """
+
+    completed: bool
+    sent: int
+    planned: int
+    fault: Fault | None
+    interrupted: bool
+    duration_s: float
+    rate_hz: float
+    max_late_s: float
+    max_cycle_s: float
+    recording: Path | None
+    rows: int
+
+    def summary(self) -> str:
+        head = (f"{self.sent}/{self.planned} setpoints at {self.rate_hz:g} Hz in "
+                f"{self.duration_s:.2f} s")
+        if self.completed:
+            return f"completed: {head}"
+        return f"stopped after {head}: {self.fault.describe() if self.fault else 'no fault'}"
+
+
+def resample(t: np.ndarray, poses: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Resample a pose time series on a uniform grid of ``rate_hz`` (the end point included).
+
+    Parameters
+    ----------
+    t : (N,) array, s
+    poses : (N, 6) array, mm/deg
+    rate_hz : float, Hz
+
+    Returns
+    -------
+    t_out : (M,) array, s
+    poses_out : (M, 6) array, mm/deg
+        Linear interpolation per axis (the validated samples are dense, so the error is of
+        second order in their spacing; the safety check re-checks every output sample).
+    """
+    t = np.asarray(t, dtype=float)
+    poses = np.asarray(poses, dtype=float)
+    if not rate_hz > 0:
+        raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+    if t.ndim != 1 or poses.shape != (t.size, 6) or t.size == 0:
+        raise ValueError(f"need t (N,) and poses (N, 6), got {t.shape} and {poses.shape}")
+    dt = 1.0 / rate_hz
+    n = int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
+    tt = t[0] + dt * np.arange(n)
+    if tt[-1] < t[-1] - 1e-12:
+        tt = np.append(tt, t[-1])
+    out = np.column_stack([np.interp(tt, t, poses[:, k]) for k in range(6)])
+    return tt, out
+
+
+def recording_columns(controller: ControllerAdapter) -> list[str]:
+    """Columns written for this adapter: t, cmd pose and legs, measured legs and pose, external
+    pose when the adapter has one, wall-clock send time and an event column."""
+    cols = ["t", *CMD_POSE, *CMD_LEGS, *MEAS_LEGS, *MEAS_POSE]
+    if getattr(controller, "has_ext_pose", False):
+        cols += list(EXT_POSE)
+    return cols + ["t_sent", "event"]
+
+
+class _BackgroundWriter:
+    """Feeds a :class:`RecordingWriter` from a queue in its own thread, so that a block's
+    fsync never delays a setpoint. ``close()`` drains the queue and closes the file."""
+
+    def __init__(self, writer: RecordingWriter) -> None:
+        self.writer = writer
+        self.error: BaseException | None = None
+        self._q: queue.Queue = queue.Queue()
+        self._thread = threading.Thread(target=self._run, name="hexview-recorder", daemon=True)
+        self._thread.start()
+
+    def write(self, row: list[object]) -> None:
+        if self.error is not None:
+            raise self.error
+        self._q.put(row)
+
+    def _run(self) -> None:
+        while True:
+            row = self._q.get()
+            if row is None:
+                break
+            try:
+                self.writer.write([row])
+            except BaseException as exc:  # noqa: BLE001 - reported to the streaming loop
+                self.error = exc
+
+    def close(self) -> None:
+        self._q.put(None)
+        self._thread.join(timeout=30.0)
+        self.writer.close()
+
+    @property
+    def rows_written(self) -> int:
+        return self.writer.rows_written
+
+
+class Watchdog:
+    """Trips ``controller`` with a ``watchdog`` fault when :meth:`feed` is not called for
+    ``timeout`` seconds while armed.
+
+    Parameters
+    ----------
+    controller : ControllerAdapter
+    timeout : float, s
+    on_trip : callable, optional
+        Called (in the watchdog thread) after tripping.
+    """
+
+    def __init__(self, controller: ControllerAdapter, timeout: float,
+                 on_trip: Callable[[], None] | None = None) -> None:
+        if not timeout > 0:
+            raise ValueError(f"watchdog timeout must be > 0 s, got {timeout}")
+        self.controller = controller
+        self.timeout = float(timeout)
+        self.on_trip = on_trip
+        self.tripped = False
+        self.index: int | None = None
+        self._last = time.monotonic()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="hexview-watchdog", daemon=True)
+
+    def start(self) -> Watchdog:
+        self._last = time.monotonic()
+        self._thread.start()
+        return self
+
+    def feed(self, index: int | None = None) -> None:
+        self._last = time.monotonic()
+        self.index = index
+
+    def stop(self) -> None:
+        self._done.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        period = min(0.05, self.timeout / 4)
+        while not self._done.wait(period):
+            starved = time.monotonic() - self._last
+            if starved > self.timeout:
+                self.tripped = True
+                self.controller.trip(
+                    FaultKind.WATCHDOG,
+                    f"no setpoint for {starved:.3f} s (watchdog timeout {self.timeout:g} s)",
+                    index=self.index,
+                )
+                if self.on_trip is not None:
+                    self.on_trip()
+                return
+
+
+class Streamer:
+    """The streaming loop over precomputed setpoints (use :func:`stream_trajectory`).
+
+    The setpoints may come from a slow producer (``source`` yielding ``(t, pose)``); the
+    watchdog then catches a starved stream. Every setpoint still passes the adapter's
+    independent safety check.
+
+    Parameters
+    ----------
+    controller : ControllerAdapter
+    rate_hz : float, Hz
+        Nominal stream rate (metadata, default watchdog timeout).
+    out : path or None
+        Recording CSV to write.
+    metadata : mapping, optional
+        Extra ``# key: value`` lines.
+    realtime : bool
+        Pace sends on the wall clock (True for hardware); False streams as fast as the adapter
+        accepts (simulator).
+    watchdog_timeout : float or None, s
+        Default ``max(0.25, 10 / rate_hz)``; ``0`` disables the watchdog.
+    block_rows : int or None
+        Rows per fsync'ed block of the recording; default one second of rows.
+    feedback_every : int
+        Read feedback every this many setpoints (1 = each).
+    """
+
+    def __init__(
+        self,
+        controller: ControllerAdapter,
+        rate_hz: float,
+        out: str | Path | None = None,
+        metadata: Mapping[str, object] | None = None,
+        realtime: bool = True,
+        watchdog_timeout: float | None = None,
+        block_rows: int | None = None,
+        feedback_every: int = 1,
+    ) -> None:
+        self.controller = controller
+        self.rate_hz = float(rate_hz)
+        self.out = None if out is None else Path(out)
+        self.metadata = dict(metadata or {})
+        self.realtime = realtime
+        self.watchdog_timeout = (max(0.25, 10.0 / self.rate_hz) if watchdog_timeout is None
+                                 else float(watchdog_timeout))
+        self.block_rows = int(block_rows or max(1, round(self.rate_hz)))
+        self.feedback_every = max(1, int(feedback_every))
+        self._wake = threading.Event()
+
+    def estop(self, reason: str = "emergency stop requested") -> Fault:
+        """E-stop from another thread (viewer, API): stops the machine and ends the loop."""
+        fault = self.controller.estop(reason)
+        self._wake.set()
+        return fault
+
+    def run(self, source: Any, planned: int | None = None) -> StreamResult:
+        """Stream ``source``, an iterable of ``(t, pose)`` (s, mm/deg)."""
+        ctl = self.controller
+        cols = recording_columns(ctl)
+        writer = None
+        if self.out is not None:
+            meta = {
+                "kind": "tracking",
+                "rate_hz": f"{self.rate_hz:g}",
+                "controller": ctl.describe(),
+                "max_leg_speed": f"{ctl.limits.max_leg_speed:g}",
+                "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                **self.metadata,
+            }
+            writer = _BackgroundWriter(
+                RecordingWriter(self.out, cols, meta, block_rows=self.block_rows))
+        width = len(cols)
+        has_ext = "ext_x" in cols
+        sent = 0
+        max_late = max_cycle = 0.0
+        interrupted = False
+        fault: Fault | None = None
+        last_row: list[object] | None = None
+        dog = None
+        t0_wall = time.monotonic()
+        t_first: float | None = None
+        ctl._streaming = True
+        try:
+            ctl._guard(ctl._prime)  # the speed check starts from where the machine is now
+            if self.watchdog_timeout > 0:
+                dog = Watchdog(ctl, self.watchdog_timeout, on_trip=self._wake.set).start()
+            for k, (t, pose) in enumerate(source):
+                pose = np.asarray(pose, dtype=float)
+                if ctl.fault is not None:
+                    break
+                if t_first is None:
+                    t_first = float(t)
+                    t0_wall = time.monotonic()
+                if self.realtime:
+                    deadline = t0_wall + (float(t) - t_first)
+                    delay = deadline - time.monotonic()
+                    if delay > 0 and self._wake.wait(delay):
+                        break
+                    max_late = max(max_late, -delay)
+                c0 = time.monotonic()
+                ctl.send_setpoint(pose, float(t), index=k)
+                sent += 1
+                if dog is not None:
+                    dog.feed(k)
+                fb: Feedback | None = None
+                if k % self.feedback_every == 0:
+                    fb = ctl.read_feedback()
+                max_cycle = max(max_cycle, time.monotonic() - c0)
+                row = self._row(float(t), pose, fb, has_ext, c0 - t0_wall, "", width)
+                last_row = row
+                if writer is not None:
+                    writer.write(row)
+        except ControllerFault as exc:
+            fault = exc.fault
+        except KeyboardInterrupt:
+            interrupted = True
+            fault = ctl.estop("interrupted by Ctrl-C")
+        finally:
+            if dog is not None:
+                dog.stop()
+            ctl._streaming = False
+            ctl.wait_for_stop()  # an e-stop / watchdog stop from another thread must finish
+            fault = ctl.fault or fault
+            if writer is not None:
+                if fault is not None and last_row is not None:
+                    fb = None
+                    if ctl.connected:
+                        try:
+                            fb = ctl._read_feedback()
+                        except Exception:  # noqa: BLE001 - best effort after a fault
+                            fb = None
+                    end = self._row(float(last_row[0]), np.asarray(last_row[1:7], float), fb,
+                                    has_ext, time.monotonic() - t0_wall,
+                                    f"fault:{fault.kind.value}", width)
+                    writer.write(end)
+                writer.close()
+        rows = 0 if writer is None else writer.rows_written
+        return StreamResult(
+            completed=fault is None and (planned is None or sent == planned),
+            sent=sent,
+            planned=planned if planned is not None else sent,
+            fault=fault,
+            interrupted=interrupted,
+            duration_s=time.monotonic() - t0_wall,
+            rate_hz=self.rate_hz,
+            max_late_s=max_late,
+            max_cycle_s=max_cycle,
+            recording=self.out,
+            rows=rows,
+        )
+
+    def _row(self, t: float, pose: np.ndarray, fb: Feedback | None, has_ext: bool,
+             t_sent: float, event: str, width: int) -> list[object]:
+        geom = self.controller.geometry
+        nan6 = [float("nan")] * 6
+        row: list[object] = [t, *pose.tolist(), *leg_lengths(geom, pose).tolist()]
+        row += nan6 if fb is None or fb.meas_legs is None else list(map(float, fb.meas_legs))
+        row += nan6 if fb is None or fb.meas_pose is None else list(map(float, fb.meas_pose))
+        if has_ext:
+            row += nan6 if fb is None or fb.ext_pose is None else list(map(float, fb.ext_pose))
+        row += [t_sent, event]
+        assert len(row) == width
+        return row
+
+
+def _validated_type() -> type:
+    try:
+        from hexview.trajectory import ValidatedTrajectory
+    except ImportError as exc:  # pragma: no cover - the planner module is part of hexview
+        raise ImportError("hexview.trajectory is needed to stream a trajectory") from exc
+    return ValidatedTrajectory
+
+
+def stream_trajectory(
+    controller: ControllerAdapter,
+    validated: Any,
+    rate_hz: float = 50.0,
+    out: str | Path | None = None,
+    metadata: Mapping[str, object] | None = None,
+    realtime: bool = True,
+    watchdog_timeout: float | None = None,
+    block_rows: int | None = None,
+    feedback_every: int = 1,
+    streamer: Streamer | None = None,
+) -> StreamResult:
+    """Stream a validated trajectory to a connected adapter and record it.
+
+    Parameters
+    ----------
+    controller : ControllerAdapter
+        Connected, no latched fault; the machine must be at the trajectory's first pose
+        (see :func:`approach`).
+    validated : hexview.trajectory.ValidatedTrajectory
+        The only accepted input; must be ``feasible``.
+    rate_hz : float, Hz
+        Setpoint rate (PI over TCP: 20–100 Hz; the simulator: its servo rate or a divisor).
+    out : path, optional
+        Recording CSV (DESIGN.md §3).
+    metadata, realtime, watchdog_timeout, block_rows, feedback_every
+        See :class:`Streamer`.
+    streamer : Streamer, optional
+        A pre-built streamer (to e-stop it from another thread); overrides the options above.
+
+    Returns
+    -------
+    StreamResult
+        ``completed`` False with the latched ``fault`` when the stream stopped early; the
+        adapter then refuses motion until ``reset()``.
+
+    Raises
+    ------
+    TypeError
+        If ``validated`` is not a ValidatedTrajectory.
+    ValueError
+        (``InfeasibleTrajectoryError``) if it is infeasible or was validated for another
+        geometry than the adapter's.
+    ControllerFault
+        If the adapter has a latched fault or is not connected before the stream starts.
+    """
+    vt_type = _validated_type()
+    if not isinstance(validated, vt_type):
+        raise TypeError(
+            f"stream needs a hexview.trajectory.ValidatedTrajectory (from validate()), got "
+            f"{type(validated).__name__}"
+        )
+    # raises InfeasibleTrajectoryError (a ValueError) when infeasible or validated for
+    # another geometry than the adapter's
+    validated.require_feasible(controller.geometry)
+    controller._require_motion_allowed()
+    traj = validated.trajectory
+    tt, poses = resample(traj.t, traj.poses, rate_hz)
+    controller.checker.check_static(poses[0])  # early, clear refusal (and JIT warm-up)
+    s = streamer or Streamer(controller, rate_hz, out, metadata, realtime, watchdog_timeout,
+                             block_rows, feedback_every)
+    return s.run(zip(tt, poses, strict=True), planned=len(tt))
+
+
+class StreamHandle:
+    """A stream running in a background thread (for a GUI: the viewer's e-stop button calls
+    :meth:`estop`). Made by :func:`stream_in_background`."""
+
+    def __init__(self, streamer: Streamer, thread: threading.Thread) -> None:
+        self.streamer = streamer
+        self._thread = thread
+        self._result: StreamResult | None = None
+        self._error: BaseException | None = None
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def estop(self, reason: str = "e-stop from the viewer") -> Fault:
+        """Stop the machine now, latch an ESTOP fault and end the stream."""
+        return self.streamer.estop(reason)
+
+    def result(self, timeout: float | None = None) -> StreamResult:
+        """Wait for the stream to end; raises what the stream raised, or TimeoutError."""
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise TimeoutError(f"stream still running after {timeout} s")
+        if self._error is not None:
+            raise self._error
+        assert self._result is not None
+        return self._result
+
+
+def stream_in_background(controller: ControllerAdapter, validated: Any,
+                         **options: Any) -> StreamHandle:
+    """Start :func:`stream_trajectory` in a daemon thread and return a :class:`StreamHandle`
+    (same options; ``realtime`` defaults to True)."""
+    keys = ("rate_hz", "out", "metadata", "realtime", "watchdog_timeout", "block_rows",
+            "feedback_every")
+    unknown = set(options) - set(keys)
+    if unknown:
+        raise TypeError(f"unknown option(s) {sorted(unknown)}")
+    cfg = {"rate_hz": 50.0, **options}
+    streamer = Streamer(controller, cfg.pop("rate_hz"), **{
+        k: cfg[k] for k in keys[1:] if k in cfg})
+    handle: StreamHandle
+
+    def run() -> None:
+        try:
+            handle._result = stream_trajectory(controller, validated,
+                                               rate_hz=streamer.rate_hz, streamer=streamer)
+        except BaseException as exc:  # noqa: BLE001 - handed to result()
+            handle._error = exc
+
+    thread = threading.Thread(target=run, name="hexview-stream", daemon=True)
+    handle = StreamHandle(streamer, thread)
+    thread.start()
+    return handle
+
+
+def approach(
+    controller: ControllerAdapter,
+    pose: np.ndarray,
+    speed_fraction: float = 0.5,
+    rate_hz: float = 50.0,
+    realtime: bool = True,
+) -> StreamResult:
+    """Move slowly to ``pose`` (e.g. a trajectory's start) along a straight line in pose space,
+    streamed like a trajectory (every setpoint checked), with the largest leg speed at
+    ``speed_fraction`` of the safety limit and a smooth (cosine) speed profile.
+
+    Returns
+    -------
+    StreamResult
+        Without a recording.
+    """
+    controller._require_motion_allowed()
+    fb = controller.read_feedback()
+    if fb.meas_pose is not None:
+        start = np.asarray(fb.meas_pose, float)
+    else:
+        from hexview.kinematics import forward_kinematics
+
+        start = forward_kinematics(controller.geometry, fb.meas_legs).poses
+    target = np.asarray(pose, float)
+    dl = np.abs(leg_lengths(controller.geometry, target) - leg_lengths(controller.geometry, start))
+    vmax = controller.limits.max_leg_speed * speed_fraction
+    # cosine profile: peak speed = (π/2) · distance / duration
+    duration = max(float(dl.max()) * np.pi / 2 / vmax, 1.0 / rate_hz)
+    n = max(2, int(np.ceil(duration * rate_hz)) + 1)
+    s = 0.5 - 0.5 * np.cos(np.linspace(0.0, np.pi, n))
+    path = start + s[:, None] * (target - start)
+    tt = np.linspace(0.0, duration, n)
+    st = Streamer(controller, rate_hz, None, realtime=realtime)
+    return st.run(zip(tt[1:], path[1:], strict=True), planned=n - 1)
