@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from hexview._kernels import rotation_zyx_deg
 from hexview.geometry import Geometry
 from hexview.kinematics import _flat
 
@@ -42,11 +43,8 @@ def _margins_kernel(poses, base, plat, home_z, lmin, lmax, base_axes, plat_axes,
     deg = np.pi / 180.0
     for n in range(poses.shape[0]):
         x, y, z = poses[n, 0], poses[n, 1], poses[n, 2] + home_z
-        a, b, c = poses[n, 3] * deg, poses[n, 4] * deg, poses[n, 5] * deg
-        ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-        r00, r01, r02 = cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa
-        r10, r11, r12 = sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa
-        r20, r21, r22 = -sb, cb * sa, cb * ca
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_zyx_deg(
+            poses[n, 3], poses[n, 4], poses[n, 5])
         for i in range(6):
             px, py, pz = plat[i, 0], plat[i, 1], plat[i, 2]
             lx = x + r00 * px + r01 * py + r02 * pz - base[i, 0]

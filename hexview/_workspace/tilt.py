@@ -12,6 +12,7 @@ import math
 import numba
 import numpy as np
 
+from hexview._kernels import rotation_zyx_deg
 from hexview.geometry import Geometry
 
 __all__ = ["ray_limits"]
@@ -20,13 +21,7 @@ __all__ = ["ray_limits"]
 @numba.njit(cache=True, nogil=True, inline="always")
 def _feasible(x, y, z, rx, ry, rz, base, plat, lmin, lmax, base_axes, plat_axes, moving,
               cos_t):  # pragma: no cover - compiled
-    deg = np.pi / 180.0
-    a, b, c = rx * deg, ry * deg, rz * deg
-    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), \
-        math.sin(c)
-    r00, r01, r02 = cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa
-    r10, r11, r12 = sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa
-    r20, r21, r22 = -sb, cb * sa, cb * ca
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_zyx_deg(rx, ry, rz)
     for i in range(6):
         px, py, pz = plat[i, 0], plat[i, 1], plat[i, 2]
         lx = x + r00 * px + r01 * py + r02 * pz - base[i, 0]
