@@ -10,7 +10,7 @@ import sys
 from hexview.geometry import GeometryError
 
 #: Subcommands in the order ``hexview --help`` lists them.
-COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle")
+COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle", "diagnose")
 
 
 class UserError(Exception):

@@ -1,0 +1,54 @@
+"""``hexview diagnose``: sim-vs-real diagnosis of a recording (docs/diagnosis.md)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "diagnose",
+        help="compare a recording with the nominal model, locate and explain the mismatch",
+        description="Run the nominal model on a tracking, survey or limits recording, estimate "
+        "the noise floor, locate where the residual is above it, fit candidate physical "
+        "effects, keep only those that are significant, and report the fit before and after.",
+    )
+    p.add_argument("recording", type=Path, metavar="RECORDING.csv")
+    p.add_argument("--geometry", type=Path, metavar="FILE",
+                   help="nominal geometry TOML (default: the recording's 'geometry' metadata, "
+                   "else the bundled default)")
+    p.add_argument("--json", type=Path, metavar="OUT.json", help="write the JSON result here "
+                   "(default: print it)")
+    p.add_argument("--report", type=Path, metavar="OUT.html", help="write an HTML report")
+    p.add_argument("--effects", type=Path, metavar="OUT.toml",
+                   help="save the augmented model (selected effects) as an effects TOML")
+    p.add_argument("--margin", type=float, default=None,
+                   help="ΔBIC an effect must beat (default 10; 6 for limits)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from hexview.cli import UserError
+    from hexview.diagnose import DiagnoseError, diagnose, write_report
+    from hexview.effects_file import EffectsFileError
+    from hexview.recording import RecordingError
+
+    try:
+        d = diagnose(args.recording, args.geometry, margin=args.margin)
+    except (RecordingError, DiagnoseError, EffectsFileError) as exc:
+        raise UserError(str(exc)) from None
+    if args.report:
+        write_report(d, args.report)
+    if args.effects:
+        d.save_effects(args.effects)
+    text = json.dumps(d.to_json(), indent=2)
+    if args.json:
+        args.json.write_text(text + "\n")
+        print(d.mismatch["summary"], file=sys.stderr)
+    else:
+        print(text)
+    return 0

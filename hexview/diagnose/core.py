@@ -1,0 +1,151 @@
+"""``diagnose``: compare a recording with the nominal model, locate and explain the mismatch."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from hexview.diagnose.effects import EFFECTS, limits_geometry
+from hexview.diagnose.result import Diagnosis, Finding
+from hexview.geometry import Geometry, default_geometry, load_geometry
+from hexview.kinematics import leg_lengths
+from hexview.recording import Recording, read_recording
+
+__all__ = ["DiagnoseError", "check_controller_model", "diagnose"]
+
+
+class DiagnoseError(ValueError):
+    """The recording cannot be diagnosed (missing columns, unknown kind)."""
+
+
+def _geometry(rec: Recording, geometry: Geometry | str | Path | None) -> Geometry:
+    if isinstance(geometry, Geometry):
+        return geometry
+    if geometry is not None:
+        return load_geometry(geometry)
+    gp = rec.geometry_path
+    if gp is not None:
+        return load_geometry(gp)
+    return default_geometry()
+
+
+def check_controller_model(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.ndarray,
+                           tol_mm: float = 1e-6) -> tuple[Finding | None, dict]:
+    """Channel C0: commanded legs vs IK(nominal, commanded pose). Noise-free, so any structure
+    above ``tol_mm`` is a controller-model mismatch; a pivot offset is fitted exactly."""
+    r0 = cmd_legs - leg_lengths(geom, cmd_pose)
+    info = {"max_abs_mm": float(np.max(np.abs(r0))) if r0.size else 0.0, "tol_mm": tol_mm}
+    if info["max_abs_mm"] <= tol_mm:
+        return None, info
+
+    def resid(d: np.ndarray) -> np.ndarray:
+        g = limits_geometry(geom, "pivot_offset", dict(zip(("dx_mm", "dy_mm", "dz_mm"), d,
+                                                               strict=True)))
+        return (cmd_legs - leg_lengths(g, cmd_pose)).ravel()
+
+    res = least_squares(resid, np.zeros(3), x_scale=10.0)
+    after = float(np.max(np.abs(res.fun)))
+    info["max_abs_after_pivot_fit_mm"] = after
+    if after > max(tol_mm, 0.05 * info["max_abs_mm"]):
+        info["unexplained"] = True
+        return None, info
+    jac = res.jac
+    dof = max(1, jac.shape[0] - 3)
+    cov = np.linalg.pinv(jac.T @ jac) * max(2 * res.cost / dof, 1e-30)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    keys = ("dx_mm", "dy_mm", "dz_mm")
+    n = r0.size
+    rss0 = float(np.sum(r0 ** 2))
+    dbic = n * np.log(max(2 * res.cost, 1e-300) / max(rss0, 1e-300)) + 3 * np.log(n)
+    f = Finding("pivot_offset", dict(zip(keys, map(float, res.x), strict=True)),
+                dict(zip(keys, map(float, sd), strict=True)), [1, 2, 3, 4, 5, 6], [],
+                EFFECTS["pivot_offset"].explanation, float(dbic),
+                {"channel": "C0: cmd_L - IK(nominal, cmd pose)", "max_abs_before_mm":
+                 info["max_abs_mm"], "max_abs_after_mm": after})
+    return f, info
+
+
+def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path | None = None,
+             *, margin: float | None = None) -> Diagnosis:
+    """Compare a recording with the nominal model and explain what is left.
+
+    Parameters
+    ----------
+    recording : Recording or path
+        A DESIGN.md §3 recording of kind ``tracking``, ``survey`` or ``limits``.
+    geometry : Geometry or path, optional
+        Nominal geometry; default: the recording's ``geometry`` metadata, else the bundled one.
+    margin : float, optional
+        ΔBIC an effect must beat (default 10 for tracking/survey, 6 for limits).
+
+    Returns
+    -------
+    Diagnosis
+        ``.to_json()`` gives the DESIGN.md §4 object; ``.save_effects(path)`` the augmented
+        model.
+    """
+    rec = recording if isinstance(recording, Recording) else read_recording(recording)
+    geom = _geometry(rec, geometry)
+    kind = rec.kind
+    name = rec.path.name if rec.path is not None else "<memory>"
+    notes: list[str] = []
+    if kind == "limits":
+        from hexview.diagnose.limits_diag import analyse_limits_arrays
+
+        out = analyse_limits_arrays(geom, rec.data["axis"], rec.data["direction"],
+                                    rec.data["limit"], rec.metadata,
+                                    **({} if margin is None else {"margin": margin}))
+    elif kind in ("tracking", "trajectory", "survey"):
+        if rec.meas_legs is None:
+            raise DiagnoseError(f"{name}: a {kind} recording needs meas_L1..meas_L6 columns")
+        cmd_pose = rec.cmd_pose
+        cmd_legs = rec.cmd_legs
+        c0 = None
+        if cmd_legs is not None:
+            c0, c0_info = check_controller_model(geom, cmd_pose, cmd_legs)
+            if c0 is not None:
+                notes.append("cmd_L differs from IK(nominal, cmd pose): the controller's "
+                             "kinematic model is not the nominal one (fitted as pivot_offset).")
+            elif c0_info.get("unexplained"):
+                notes.append(f"cmd_L differs from IK(nominal, cmd pose) by up to "
+                             f"{c0_info['max_abs_mm']:.3g} mm and a pivot offset does not "
+                             "explain it (another controller kinematic model?).")
+        else:
+            cmd_legs = leg_lengths(geom, cmd_pose)
+            notes.append("no cmd_L columns: commanded legs computed as IK(nominal, cmd pose)")
+        kw = {} if margin is None else {"margin": margin}
+        if kind == "survey":
+            from hexview.diagnose.survey import analyse_survey_arrays
+
+            ext = rec.ext_pose
+            if ext is None:
+                raise DiagnoseError(f"{name}: a survey recording needs ext_x..ext_rz columns")
+            payload = rec.data.get("payload_kg")
+            if payload is None or np.all(np.isnan(payload)):
+                payload = np.full(len(rec), rec.payload_kg or 0.0)
+            out = analyse_survey_arrays(geom, rec.t, ext, rec.meas_legs, payload,
+                                        rec.payload_com_mm, **kw)
+        else:
+            from hexview.diagnose.tracking import analyse_tracking_arrays
+
+            out = analyse_tracking_arrays(rec.t, cmd_legs, rec.meas_legs, rec.rate_hz, **kw)
+        if c0 is not None:
+            out["findings"].append(c0)
+            out["mismatch"]["detected"] = True
+            out["mismatch"]["channels"] = out["mismatch"]["channels"] + [
+                f"cmd_L{i}" for i in range(1, 7)]
+            out["mismatch"]["summary"] += (
+                f" The commanded legs are not IK(nominal, commanded pose): the controller "
+                f"rotates about a pivot offset by ({c0.params['dx_mm']:.3g}, "
+                f"{c0.params['dy_mm']:.3g}, {c0.params['dz_mm']:.3g}) mm.")
+    else:
+        raise DiagnoseError(f"{name}: cannot diagnose a recording of kind {kind!r}")
+    if not out["findings"] and out["mismatch"]["detected"]:
+        notes.append("The residual is above the noise floor but no effect of the library "
+                     "explains it significantly.")
+    return Diagnosis(recording=name, kind=kind, mismatch=out["mismatch"],
+                     effects=out["findings"], fit=out["fit"],
+                     unidentifiable=out["unidentifiable"], candidates=out["candidates"],
+                     noise=out["noise"], notes=notes, plot_data=out["plot_data"])

@@ -1,0 +1,371 @@
+"""The effect library: each candidate physical effect as a parametric forward model.
+
+Every effect has the DESIGN.md §4 name and parameter keys, the data kinds that can see it, and a
+one-paragraph physical explanation. The forward models here are what the fitter uses:
+
+* **tracking** (channel C1, commanded vs measured leg length): operators acting on the nominal
+  servo response of each leg — :func:`play_operator` (backlash), :func:`first_order_lag`
+  (servo_lag), :func:`second_order_mode` (resonance);
+* **survey** (channel C2, external pose vs the nominal model): leg-space perturbation columns
+  ``∂r/∂θ`` of the residual ``r = IK(nominal, ext) − meas_L`` (:func:`survey_columns`);
+* **limits** (channel C4): modified geometries fed to the constraint model
+  (:func:`limits_geometry`).
+
+Parameters describe the real machine relative to the nominal model (DESIGN.md §4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from hexview.geometry import Geometry
+from hexview.kinematics import leg_vectors, rotation_from_angles
+
+__all__ = [
+    "EFFECTS",
+    "EffectInfo",
+    "GRAVITY",
+    "first_order_lag",
+    "leg_forces",
+    "limits_geometry",
+    "play_operator",
+    "mode_displacement",
+    "second_order_mode",
+    "survey_columns",
+    "tilted_axes",
+]
+
+GRAVITY = 9.80665  # m/s², standard gravity
+
+
+@dataclass(frozen=True)
+class EffectInfo:
+    """What the library knows about one effect."""
+
+    name: str
+    kinds: tuple[str, ...]
+    params: str
+    explanation: str
+
+
+EFFECTS: dict[str, EffectInfo] = {
+    e.name: e
+    for e in (
+        EffectInfo(
+            "leg_offset", ("survey",), "L<i> mm",
+            "The zero (homing) length of the leg differs from the model: at the same encoder "
+            "reading the real joint-to-joint distance is longer by a constant. Typical causes are "
+            "an index mark or reference length measured with an error, or a joint re-seated after "
+            "service. It is invisible to the encoders (the loop closes on them), so it shows only "
+            "against an external pose measurement, as a constant leg-space bias.",
+        ),
+        EffectInfo(
+            "leg_scale", ("survey",), "L<i> ppm",
+            "The leg's real travel is a slightly different multiple of the encoder's travel "
+            "(scale or lead error, or a cosine error between the encoder and the strut axis). The "
+            "residual grows in proportion to the leg's displacement from its home length and does "
+            "not change with time, which separates it from thermal growth.",
+        ),
+        EffectInfo(
+            "joint_position", ("survey",), "base<j>_dx/dy/dz, platform<j>_dx/dy/dz mm",
+            "A base or platform joint centre is not where the model puts it (assembly tolerance, "
+            "CMM error, an offset between the crossing U-joint axes). The error depends on the "
+            "pose through the leg direction; its component along the leg at home is almost "
+            "indistinguishable from a leg offset in a small workspace.",
+        ),
+        EffectInfo(
+            "compliance", ("survey",), "stiffness_N_per_um",
+            "The legs are springs, not rigid links: the payload's weight loads each leg with a "
+            "static force f_i and the leg shortens (compression) or stretches (tension) by f_i/k. "
+            "It scales with the payload and its centre of mass; with a single payload most of it "
+            "is absorbed into the leg offsets and only the pose dependence of the forces remains.",
+        ),
+        EffectInfo(
+            "backlash", ("tracking",), "L<i> mm (full width)",
+            "Lost motion in a leg drive (screw/nut or coupling play, or a friction dead band): "
+            "after a reversal the leg does not move until the command has travelled the play, so "
+            "the leg lags the command by half the width on the side opposite to the motion. It "
+            "shows as a direction-dependent step of the following error at velocity reversals.",
+        ),
+        EffectInfo(
+            "servo_lag", ("tracking",), "tau_s s",
+            "The position loop is not infinitely stiff: a first-order closed loop with time "
+            "constant tau follows a ramp with a constant error tau × velocity. It is the same on "
+            "every leg and proportional to the leg velocity; a pure logging time offset would "
+            "look the same and is not physics.",
+        ),
+        EffectInfo(
+            "resonance", ("tracking",), "frequency_hz, damping_ratio",
+            "A lightly damped structural mode (leg axial mode, damper or support mode) in the "
+            "path from command to encoder, excited by the leg accelerations: the leg rings at the "
+            "mode frequency after every acceleration change and decays at the damping rate.",
+        ),
+        EffectInfo(
+            "thermal_drift", ("survey",), "strain (final), tau_s s",
+            "The legs warm up over the run (motor dissipation, ambient change) and grow in "
+            "proportion to their length, approaching a final strain with a thermal time constant. "
+            "The residual is slow, time-ordered and common to all legs; a calibration taken at one "
+            "thermal state would absorb it into the offsets, so only time order reveals it.",
+        ),
+        EffectInfo(
+            "joint_mount_tilt", ("limits",), "tilt_deg",
+            "The joint angle limit is reached against the joint's own mount axis, which is tilted "
+            "from the global z axis toward the leg, not against z as the model assumes. This "
+            "shifts every inclination-bound limit in an azimuth-patterned way and leaves the "
+            "stroke-bound limits unchanged.",
+        ),
+        EffectInfo(
+            "pivot_offset", ("limits", "survey", "tracking"), "dx_mm, dy_mm, dz_mm",
+            "The controller rotates the platform about a different point than the model's pivot "
+            "(another tool-frame definition in the firmware). Pure translations are unaffected; "
+            "rotations acquire a translation (I − R)·d, so rotation limits and commanded leg "
+            "lengths during rotations change.",
+        ),
+        EffectInfo(
+            "inclination_limit", ("limits",), "max_inclination_deg",
+            "(extension) The real joints reach their angular stop at a different angle than the "
+            "model's inclination limit (another joint type, conservative soft limit, clearance "
+            "in the joint).",
+        ),
+        EffectInfo(
+            "stroke", ("limits",), "stroke_mm",
+            "(extension) The legs' usable stroke differs from the model's (soft limits set "
+            "inside the mechanical range, or end switches at other positions).",
+        ),
+    )
+}
+
+
+# -- tracking operators ----------------------------------------------------------------------
+def play_operator(u: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """Backlash as a play (hysteresis) operator of full width ``width``, per column.
+
+    ``y`` stays put until the input has moved ``width/2`` away from it, then follows it at that
+    distance, so after a reversal the output lags by ``width/2`` opposite to the motion. The
+    initial output equals the initial input.
+
+    Parameters
+    ----------
+    u : (N, m) array
+        Input per leg, mm.
+    width : (m,) array, mm
+
+    Returns
+    -------
+    (N, m) array
+    """
+    u = np.asarray(u, dtype=float)
+    h = 0.5 * np.broadcast_to(np.asarray(width, dtype=float), u.shape[1:])
+    y = np.empty_like(u)
+    prev = u[0].copy()
+    for k in range(u.shape[0]):
+        prev = np.minimum(np.maximum(prev, u[k] - h), u[k] + h)
+        y[k] = prev
+    return y
+
+
+def _play_numba():  # pragma: no cover - optional acceleration
+    import numba
+
+    @numba.njit(cache=True)
+    def kern(u, h, y):
+        m = u.shape[1]
+        for j in range(m):
+            p = u[0, j]
+            for k in range(u.shape[0]):
+                lo, hi = u[k, j] - h[j], u[k, j] + h[j]
+                p = min(max(p, lo), hi)
+                y[k, j] = p
+
+    return kern
+
+
+try:  # the Python loop is fine for short series; numba for long ones
+    _PLAY = _play_numba()
+except Exception:  # pragma: no cover
+    _PLAY = None
+
+
+def play(u: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """Fast :func:`play_operator` (numba when available)."""
+    if _PLAY is None:
+        return play_operator(u, width)
+    u = np.ascontiguousarray(u, dtype=float)
+    h = 0.5 * np.ascontiguousarray(np.broadcast_to(np.asarray(width, float), u.shape[1:]))
+    y = np.empty_like(u)
+    _PLAY(u, h, y)
+    return y
+
+
+def first_order_lag(u: np.ndarray, tau: float, dt: float) -> np.ndarray:
+    """First-order following lag per column, from rest at ``u[0]``.
+
+    Backward-Euler form of ``tau·ẏ + y = u``: ``y_k = y_{k-1} + α (u_k − y_{k-1})`` with
+    ``α = dt / (tau + dt)``; on a ramp of speed v it lags by exactly ``tau·v``.
+    ``tau <= 0`` returns ``u``.
+    """
+    u = np.asarray(u, dtype=float)
+    if tau <= 0:
+        return u.copy()
+    alpha = dt / (tau + dt)
+    x = u - u[0]
+    return lfilter([alpha], [1.0, alpha - 1.0], x, axis=0) + u[0]
+
+
+def mode_filter(freq_hz: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete transfer function (b, a) from an acceleration held over one sample to the
+    relative displacement q of ``q̈ + 2ζω q̇ + ω² q = −acc`` (exact zero-order hold; q_k is the
+    value at the start of sample k, so the filter has one sample of delay)."""
+    from scipy.signal import ss2tf
+
+    w = 2 * np.pi * freq_hz
+    a = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+    # closed-form exp(A dt) of a 2×2 matrix (Cayley–Hamilton); q may be imaginary
+    sh = -zeta * w
+    q = w * np.lib.scimath.sqrt(zeta * zeta - 1.0)
+    qt = q * dt
+    sinh_q = np.sinh(qt) / q if abs(q) > 1e-12 else dt
+    e = np.real(np.exp(sh * dt) * (np.cosh(qt) * np.eye(2) + sinh_q * (a - sh * np.eye(2))))
+    bd = np.linalg.solve(a, (e - np.eye(2)) @ np.array([0.0, -1.0]))
+    b, den = ss2tf(e, bd[:, None], np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+    return np.ravel(b), np.ravel(den)
+
+
+def sample_accelerations(x: np.ndarray, dt: float) -> np.ndarray:
+    """Accelerations held over each sample that move a double integrator, at rest at ``x[0]``,
+    exactly through the positions ``x`` (N, m); the last sample repeats the previous one."""
+    x = np.asarray(x, dtype=float)
+    dx = np.diff(x, axis=0)
+    # v_{k+1} + v_k = 2 Δx_k / dt, v_0 = 0
+    v = np.zeros_like(x)
+    v[1:] = lfilter([2.0 / dt], [1.0, 1.0], dx, axis=0)
+    acc = np.empty_like(x)
+    acc[:-1] = np.diff(v, axis=0) / dt
+    acc[-1] = acc[-2] if len(x) > 1 else 0.0
+    return acc
+
+
+def mode_displacement(x: np.ndarray, freq_hz: float, zeta: float, gain: float,
+                      dt: float) -> np.ndarray:
+    """Relative displacement of a structural mode excited by the drive accelerations of ``x``
+    (``q̈ + 2ζω q̇ + ω² q = −gain·ẍ``), per column, from rest."""
+    b, a = mode_filter(freq_hz, zeta, dt)
+    return lfilter(b, a, gain * sample_accelerations(x, dt), axis=0)
+
+
+def second_order_mode(u: np.ndarray, freq_hz: float, zeta: float, dt: float) -> np.ndarray:
+    """``u + q`` with q the mode displacement of :func:`mode_displacement` at unit gain."""
+    return u + mode_displacement(u, freq_hz, zeta, 1.0, dt)
+
+
+# -- survey columns --------------------------------------------------------------------------
+def leg_forces(geom: Geometry, poses: np.ndarray, payload_kg: np.ndarray,
+               com_mm: np.ndarray) -> np.ndarray:
+    """Static axial leg forces under a payload's weight, N, tension positive, ``(N, 6)``.
+
+    Equilibrium of the platform: ``Σ f_i u_i = G`` and ``Σ f_i (R p_i) × u_i = (R c) × G`` with
+    ``G = (0, 0, −m g)``, u_i the unit leg vector from base to platform, c the centre of mass in
+    the platform frame (moments about the pivot).
+    """
+    poses = np.atleast_2d(poses)
+    lv = leg_vectors(geom, poses)  # (N, 6, 3)
+    u = lv / np.linalg.norm(lv, axis=-1, keepdims=True)
+    rot = rotation_from_angles(poses[:, 3:])
+    rp = np.einsum("njk,ik->nij", rot, geom.platform_joints)
+    a = np.concatenate([u, np.cross(rp, u)], axis=-1)  # (N, 6 legs, 6)
+    g = np.zeros((poses.shape[0], 3))
+    g[:, 2] = -np.broadcast_to(payload_kg, poses.shape[:1]) * GRAVITY
+    rc = rot @ np.asarray(com_mm, float)
+    rhs = np.concatenate([g, np.cross(rc, g)], axis=-1)
+    return np.linalg.solve(np.transpose(a, (0, 2, 1)), rhs[..., None])[..., 0]
+
+
+def thermal_profile(t: np.ndarray, tau: float) -> np.ndarray:
+    """Normalised warm-up ``1 − exp(−t/tau)``, t from the start of the run (the recording's
+    time origin); it reaches the final strain as t → ∞."""
+    return 1.0 - np.exp(-np.asarray(t, float) / tau)
+
+
+def survey_columns(geom: Geometry, ext: np.ndarray, meas: np.ndarray, t: np.ndarray,
+                   payload_kg: np.ndarray, com_mm: np.ndarray, thermal_tau: float
+                   ) -> dict[str, tuple[str, str, list[str], np.ndarray]]:
+    """Leg-space columns ``∂r/∂θ`` of the survey residual ``r = IK(nominal, ext) − meas``.
+
+    With the real leg ``L_real = meas + ΔL(θ)`` and the real geometry ``g + δ``,
+    ``IK(g + δ, ext) = L_real`` gives ``r ≈ ΔL(θ) − (∂IK/∂g)·δ``. All columns are linear in
+    their parameters (compliance in 1/k, thermal drift in the strain at a given tau).
+
+    Returns
+    -------
+    dict
+        group label → (effect name, group description, parameter keys, columns (N, 6, k)).
+    """
+    n = ext.shape[0]
+    lv = leg_vectors(geom, ext)
+    u = lv / np.linalg.norm(lv, axis=-1, keepdims=True)  # (N, 6, 3)
+    rot = rotation_from_angles(ext[:, 3:])
+    groups: dict[str, tuple[str, str, list[str], np.ndarray]] = {}
+    eye = np.eye(6)
+    home = geom.home_lengths
+    for i in range(6):
+        col = np.broadcast_to(eye[i], (n, 6))[..., None].copy()
+        groups[f"leg_offset:L{i + 1}"] = ("leg_offset", f"leg {i + 1}", [f"L{i + 1}"], col)
+        sc = np.zeros((n, 6, 1))
+        sc[:, i, 0] = (meas[:, i] - home[i]) * 1e-6
+        groups[f"leg_scale:L{i + 1}"] = ("leg_scale", f"leg {i + 1}", [f"L{i + 1}"], sc)
+    for j in range(6):
+        # base joint moves by d (base frame): leg vector changes by -d, dL = -u·d; r = -dL
+        cb = np.zeros((n, 6, 3))
+        cb[:, j, :] = u[:, j, :]
+        groups[f"joint_position:base{j + 1}"] = (
+            "joint_position", f"base joint {j + 1}",
+            [f"base{j + 1}_d{a}" for a in "xyz"], cb)
+        # platform joint moves by d (platform frame): dL = (R d)·u = d·(Rᵀu); r = -dL
+        cp = np.zeros((n, 6, 3))
+        cp[:, j, :] = -np.einsum("nkj,nk->nj", rot, u[:, j, :])
+        groups[f"joint_position:platform{j + 1}"] = (
+            "joint_position", f"platform joint {j + 1}",
+            [f"platform{j + 1}_d{a}" for a in "xyz"], cp)
+    if np.any(np.asarray(payload_kg) > 0):
+        f = leg_forces(geom, ext, payload_kg, com_mm)
+        # ΔL = f / (k N/µm) µm = f·1e-3 / k mm; parameter c = 1/k
+        groups["compliance"] = ("compliance", "all legs", ["compliance_um_per_N"],
+                                (f * 1e-3)[..., None])
+    lengths = np.linalg.norm(lv, axis=-1)
+    groups["thermal_drift"] = ("thermal_drift", "all legs", ["strain"],
+                               (thermal_profile(t, thermal_tau)[:, None] * lengths)[..., None])
+    return groups
+
+
+# -- limits geometries -----------------------------------------------------------------------
+def tilted_axes(geom: Geometry, tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Base and platform mount axes tilted from +z by ``tilt_deg`` toward each leg's home
+    direction (its horizontal projection). The platform axes are in the platform frame, which
+    coincides with the base frame's orientation at home."""
+    lv = leg_vectors(geom, np.zeros(6))
+    h = lv[:, :2] / np.linalg.norm(lv[:, :2], axis=1, keepdims=True)
+    t = np.radians(tilt_deg)
+    ax = np.column_stack([np.sin(t) * h, np.full(6, np.cos(t))])
+    return ax, ax.copy()
+
+
+def limits_geometry(geom: Geometry, name: str, params: dict[str, float]) -> Geometry:
+    """The geometry the constraint model should use when effect ``name`` is present."""
+    if name == "joint_mount_tilt":
+        b, p = tilted_axes(geom, params["tilt_deg"])
+        return geom.replace(base_axes=b, platform_axes=p)
+    if name == "pivot_offset":
+        d = np.array([params.get("dx_mm", 0.0), params.get("dy_mm", 0.0),
+                      params.get("dz_mm", 0.0)])
+        # pivot at (0,0,home_z)+d: shift the frame; leg vectors are unchanged at home
+        return geom.replace(platform_joints=geom.platform_joints - d,
+                            base_joints=geom.base_joints - np.array([d[0], d[1], 0.0]),
+                            home_z=geom.home_z + d[2])
+    if name == "inclination_limit":
+        return geom.replace(max_inclination=params["max_inclination_deg"])
+    if name == "stroke":
+        return geom.replace(stroke=params["stroke_mm"])
+    raise KeyError(name)

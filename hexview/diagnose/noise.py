@@ -1,0 +1,98 @@
+"""Noise floor, whiteness and localisation of residuals above the floor."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "autocorr_inflation",
+    "detect_quantum",
+    "diff_noise_sigma",
+    "excess_windows",
+    "excess_z",
+    "lag1",
+]
+
+
+def diff_noise_sigma(r: np.ndarray) -> np.ndarray:
+    """White-noise σ per column from the MAD of second differences (smooth parts cancel)."""
+    d2 = np.diff(np.asarray(r, float), n=2, axis=0)
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    return 1.4826 * mad / np.sqrt(6.0)
+
+
+def detect_quantum(x: np.ndarray, candidates: tuple[float, ...] = (1e-6, 5e-6, 1e-5, 2e-5,
+                                                                   5e-5, 1e-4, 1e-3)) -> float:
+    """The largest encoder step (mm) of which all values are integer multiples, or 0."""
+    x = np.asarray(x, float).ravel()
+    x = x[np.isfinite(x)]
+    if x.size < 10:
+        return 0.0
+    for q in sorted(candidates, reverse=True):
+        k = x / q
+        if np.max(np.abs(k - np.round(k))) < 1e-3:
+            return q
+    return 0.0
+
+
+def lag1(z: np.ndarray) -> float:
+    """Lag-1 autocorrelation of a series (columns pooled)."""
+    z = np.asarray(z, float)
+    z = z - z.mean(axis=0)
+    den = np.sum(z * z)
+    return float(np.sum(z[1:] * z[:-1]) / den) if den > 0 else 0.0
+
+
+def autocorr_inflation(z: np.ndarray, block: int | None = None) -> float:
+    """Variance inflation of sums of the whitened residual ``z`` (N, m) by batch means.
+
+    1 for white noise; ``n_eff = n / inflation``. Uses blocks of ``block`` samples (default
+    about N^(1/2)) and takes the larger of the batch-means and the AR(1) estimate.
+    """
+    z = np.asarray(z, float)
+    if z.ndim == 1:
+        z = z[:, None]
+    n = z.shape[0]
+    if n < 20:
+        return 1.0
+    b = block or max(5, int(np.sqrt(n)))
+    nb = n // b
+    if nb < 4:
+        return 1.0
+    zz = z[: nb * b] - z[: nb * b].mean(axis=0)
+    means = zz.reshape(nb, b, -1).mean(axis=1)
+    var = np.mean(zz * zz)
+    bm = float(b * np.mean(means * means) / var) if var > 0 else 1.0
+    rho = max(0.0, lag1(z))
+    ar = (1 + rho) / (1 - rho) if rho < 0.999 else 1e3
+    return float(max(1.0, bm, min(ar, 1e3)))
+
+
+def excess_z(z: np.ndarray, inflation: float) -> float:
+    """How many standard deviations the mean of z² lies above 1 (white unit-variance noise),
+    with the sample count reduced by ``inflation``."""
+    z = np.asarray(z, float).ravel()
+    n_eff = max(1.0, z.size / max(inflation, 1.0))
+    return float((np.mean(z * z) - 1.0) * np.sqrt(n_eff / 2.0))
+
+
+def excess_windows(t: np.ndarray, z: np.ndarray, width: int, thresh: float,
+                   max_windows: int = 8) -> list[list[float]]:
+    """Time windows where the moving mean of z² (pooled over columns) exceeds ``1 + thresh·√(2/w)``.
+
+    Returns merged ``[t_start, t_end]`` windows, the strongest ``max_windows`` in time order.
+    """
+    z2 = np.mean(np.atleast_2d(np.asarray(z, float).T).T ** 2, axis=1)
+    n = z2.size
+    w = max(3, min(width, n))
+    m = np.convolve(z2, np.ones(w) / w, mode="same")
+    limit = 1.0 + thresh * np.sqrt(2.0 / w)
+    hot = m > limit
+    if not hot.any():
+        return []
+    edges = np.flatnonzero(np.diff(np.r_[0, hot.astype(int), 0]))
+    wins = []
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        wins.append((float(m[a:b].max()), float(t[a]), float(t[min(b, n) - 1])))
+    wins.sort(reverse=True)
+    return [[a, b] for _, a, b in sorted(wins[:max_windows], key=lambda x: x[1])]

@@ -1,0 +1,393 @@
+"""Tracking recordings (channel C1): measured vs commanded leg lengths over time.
+
+The nominal model is the nominal servo (``hexview.sim.ideal_servo_response`` when the simulator
+package provides it, else perfect tracking) applied to the commanded legs. Candidate effects act
+on that response: backlash (per leg), servo_lag and resonance (global), composed
+``mode(lag(play(u)))``. Static geometry errors are invisible here by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from hexview.diagnose.effects import (
+    EFFECTS,
+    first_order_lag,
+    mode_displacement,
+    play,
+)
+from hexview.diagnose.noise import (
+    autocorr_inflation,
+    detect_quantum,
+    diff_noise_sigma,
+    excess_windows,
+    excess_z,
+)
+from hexview.diagnose.result import Finding
+
+__all__ = ["TrackingModel", "nominal_servo", "analyse_tracking_arrays"]
+
+LEGS = tuple(f"L{i}" for i in range(1, 7))
+
+
+def nominal_servo(cmd_legs: np.ndarray, rate_hz: float) -> tuple[np.ndarray, str]:
+    """The nominal servo response to the commanded legs, and where it came from."""
+    try:
+        from hexview.sim import ideal_servo_response  # type: ignore[attr-defined]
+    except Exception:
+        return np.asarray(cmd_legs, float).copy(), "perfect tracking (meas = cmd)"
+    return np.asarray(ideal_servo_response(cmd_legs, rate_hz), float), \
+        "hexview.sim.ideal_servo_response"
+
+
+@dataclass
+class TrackingModel:
+    """Parameters of the tracking effects; zero/None means absent."""
+
+    tau: float = 0.0
+    mode: tuple[float, float, float] | None = None  # (freq_hz, zeta, gain)
+    backlash: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    def copy(self) -> TrackingModel:
+        return TrackingModel(self.tau, self.mode, self.backlash.copy())
+
+    def response(self, u: np.ndarray, dt: float, legs: list[int] | None = None) -> np.ndarray:
+        """Predicted measured legs for the nominal response ``u`` (N, 6) (or its columns).
+
+        Chain: drive ``x = lag(u)``; leg ``y = play(x, backlash)``; encoder ``y + q`` with q
+        the mode driven by the drive accelerations.
+        """
+        idx = list(range(6)) if legs is None else legs
+        x = u[:, idx]
+        if self.tau > 0:
+            x = first_order_lag(x, self.tau, dt)
+        b = self.backlash[idx]
+        y = play(x, b) if np.any(b > 0) else x
+        if self.mode is not None:
+            f, z, g = self.mode
+            y = y + mode_displacement(x, f, z, g, dt)
+        return y
+
+
+def _terms(m: TrackingModel) -> list[str]:
+    out = []
+    if m.tau > 0:
+        out.append("servo_lag")
+    if m.mode is not None:
+        out.append("resonance")
+    out += [f"backlash:L{i + 1}" for i in range(6) if m.backlash[i] > 0]
+    return out
+
+
+def _n_params(terms: list[str]) -> int:
+    return sum(3 if t == "resonance" else 1 for t in terms)
+
+
+class _Fitter:
+    def __init__(self, u: np.ndarray, r: np.ndarray, sig: np.ndarray, dt: float,
+                 mask: np.ndarray | None = None) -> None:
+        self.u, self.r, self.sig, self.dt = u, r, sig, dt
+        self.mask = np.ones(u.shape[0], bool) if mask is None else mask
+
+    def z(self, m: TrackingModel, legs: list[int] | None = None) -> np.ndarray:
+        idx = list(range(6)) if legs is None else legs
+        pred = m.response(self.u, self.dt, idx) - self.u[:, idx]
+        return ((self.r[:, idx] - pred) / self.sig[idx])[self.mask]
+
+    def rss(self, m: TrackingModel) -> float:
+        return float(np.sum(self.z(m) ** 2))
+
+    # each term: pack/unpack into a parameter vector
+    def fit(self, m: TrackingModel, terms: list[str]) -> TrackingModel:
+        """Least-squares fit of the given terms' parameters, the others held fixed."""
+        legs = None
+        if all(t.startswith("backlash:") for t in terms):
+            legs = sorted(int(t[-1]) - 1 for t in terms)
+        x0, lo, hi = [], [], []
+        for t in terms:
+            if t == "servo_lag":
+                x0.append(max(m.tau, 1e-4)); lo.append(0.0); hi.append(2.0)  # noqa: E702
+            elif t == "resonance":
+                f, z, g = m.mode if m.mode is not None else (20.0, 0.1, 1.0)
+                x0 += [f, z, g]; lo += [0.2, 0.003, -10.0]  # noqa: E702
+                hi += [0.45 / self.dt, 3.0, 10.0]
+            else:
+                i = int(t[-1]) - 1
+                x0.append(max(m.backlash[i], 1e-6)); lo.append(0.0); hi.append(5.0)  # noqa: E702
+        x0 = np.clip(x0, np.array(lo) + 1e-12, np.array(hi) - 1e-12)
+
+        def unpack(x: np.ndarray) -> TrackingModel:
+            mm = m.copy()
+            k = 0
+            for t in terms:
+                if t == "servo_lag":
+                    mm.tau = float(x[k]); k += 1  # noqa: E702
+                elif t == "resonance":
+                    mm.mode = (float(x[k]), float(x[k + 1]), float(x[k + 2])); k += 3  # noqa: E702
+                else:
+                    mm.backlash[int(t[-1]) - 1] = float(x[k]); k += 1  # noqa: E702
+            return mm
+
+        res = least_squares(lambda x: self.z(unpack(x), legs).ravel(), x0,
+                            bounds=(lo, hi), x_scale="jac", diff_step=1e-4, max_nfev=40)
+        out = unpack(res.x)
+        out._cov = _covariance(res)  # type: ignore[attr-defined]
+        return out
+
+    def initial(self, m: TrackingModel, term: str) -> TrackingModel:
+        """A good starting point for a new term (linear regressions / a coarse grid)."""
+        mm = m.copy()
+        base = m.response(self.u, self.dt) - self.u
+        res = (self.r - base)[self.mask]
+        if term == "servo_lag":
+            v = np.gradient(self.u, self.dt, axis=0)[self.mask]
+            den = np.sum(v * v)
+            mm.tau = float(np.clip(-np.sum(res * v) / den, 1e-5, 1.0)) if den > 0 else 1e-3
+        elif term == "resonance":
+            best = (np.inf, None)
+            x0 = first_order_lag(self.u, m.tau, self.dt)
+            rw = res / self.sig
+            for f in np.geomspace(1.0, min(300.0, 0.3 / self.dt), 16):
+                for zeta in (0.02, 0.07, 0.2, 0.5):
+                    x = mode_displacement(x0, f, zeta, 1.0, self.dt)[self.mask] / self.sig
+                    den = np.sum(x * x)
+                    if den <= 0:
+                        continue
+                    g = np.sum(x * rw) / den
+                    rss = np.sum((rw - g * x) ** 2)
+                    if rss < best[0]:
+                        best = (rss, (f, zeta, float(g)))
+            mm.mode = best[1] or (20.0, 0.1, 1.0)
+        else:
+            i = int(term[-1]) - 1
+            du = np.diff(self.u[:, i], prepend=self.u[0, i])
+            s = np.sign(du)
+            # direction of the last motion
+            last = np.where(s != 0, s, np.nan)
+            idx = np.where(~np.isnan(last), np.arange(last.size), 0)
+            np.maximum.accumulate(idx, out=idx)
+            d = np.nan_to_num(last[idx])[self.mask]
+            den = np.sum(d * d)
+            mm.backlash[i] = float(np.clip(-2 * np.sum(res[:, i] * d) / den, 1e-6, 1.0)) \
+                if den > 0 else 1e-5
+        return mm
+
+
+def _covariance(res) -> np.ndarray:
+    j = res.jac
+    dof = max(1, j.shape[0] - j.shape[1])
+    s2 = 2 * res.cost / dof
+    try:
+        return np.linalg.pinv(j.T @ j) * s2
+    except np.linalg.LinAlgError:  # pragma: no cover
+        return np.full((j.shape[1], j.shape[1]), np.nan)
+
+
+def _bic(rss: float, k: int, n: int, infl: float) -> float:
+    n_eff = n / infl
+    return rss / infl + k * np.log(n_eff)
+
+
+def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.ndarray,
+                            rate_hz: float | None = None, margin: float = 10.0,
+                            min_gain: float = 0.01, max_terms: int = 6, folds: int = 5,
+                            screen: int = 3) -> dict:
+    """Diagnose one tracking series. Returns the pieces of a :class:`Diagnosis` as a dict.
+
+    A term is accepted when its ΔBIC (autocorrelation-corrected) is below ``-margin`` *and* it
+    lowers the mean-square whitened residual by at least ``min_gain`` (a fraction of the noise
+    variance, so that sub-noise model-discretisation differences are not called physics).
+    Each round, all candidates are scored from a linearised start and only the best
+    ``screen`` are fitted fully.
+    """
+    t = np.asarray(t, float)
+    dt = float(np.median(np.diff(t))) if rate_hz is None else 1.0 / rate_hz
+    u, servo_src = nominal_servo(cmd_legs, 1.0 / dt)
+    r = meas_legs - u
+    q = detect_quantum(meas_legs)
+    sig_diff = diff_noise_sigma(r)
+    sig = np.maximum(sig_diff, q / np.sqrt(12.0))
+    sig = np.maximum(sig, 1e-7)
+    n = r.size
+    fitter = _Fitter(u, r, sig, dt)
+    z0 = r / sig
+    infl0 = autocorr_inflation(z0)
+    noise = {"sigma_mm": sig.tolist(), "quantum_mm": q,
+             "sigma_from_second_differences_mm": sig_diff.tolist(),
+             "lag1_autocorrelation_baseline": float(np.mean(
+                 [np.corrcoef(z0[1:, i], z0[:-1, i])[0, 1] for i in range(6)])),
+             "inflation_baseline": infl0, "nominal_servo": servo_src, "sample_time_s": dt}
+
+    # -- greedy forward selection ---------------------------------------------------------
+    model = TrackingModel()
+    rss_cur = fitter.rss(model)
+    terms: list[str] = []
+    all_terms = ["servo_lag", "resonance"] + [f"backlash:L{i}" for i in range(1, 7)]
+    ranking: dict[str, float] = {}
+    delta: dict[str, float] = {}
+    for _ in range(max_terms):
+        best = (np.inf, None, None, None)
+        starts = {}
+        for term in all_terms:
+            if term in terms:
+                continue
+            starts[term] = fitter.initial(model, term)
+        order = sorted(starts, key=lambda k: fitter.rss(starts[k]))[:screen]
+        scored = []
+        for term in order:
+            cand = fitter.fit(starts[term], [term])
+            zc = fitter.z(cand)
+            rss_c = float(np.sum(zc ** 2))
+            k_new = _n_params([term])
+            scored.append((rss_c - rss_cur + k_new * np.log(n), term, cand, rss_c, zc, k_new))
+        # rank on the plain BIC, test the winner with the autocorrelation correction
+        scored.sort(key=lambda x: x[0])
+        for j, (_, term, cand, rss_c, zc, k_new) in enumerate(scored):
+            infl = autocorr_inflation(zc.reshape(-1, 6))
+            dbic = (rss_c - rss_cur) / infl + k_new * np.log(n / infl)
+            gain = (rss_cur - rss_c) / n
+            ranking[term] = min(ranking.get(term, np.inf), dbic)
+            if best[1] is None and gain >= min_gain:
+                best = (dbic, term, cand, rss_c)
+            elif best[1] is None and j == len(scored) - 1:
+                best = (np.inf, None, None, None)
+        if best[1] is None or best[0] > -margin:
+            break
+        terms.append(best[1])
+        delta[best[1]] = best[0]
+        model = fitter.fit(best[2], terms)
+        rss_cur = fitter.rss(model)
+    cov = getattr(model, "_cov", None)
+    z1 = fitter.z(model)
+    infl_after = autocorr_inflation(z1.reshape(-1, 6))
+
+    # -- blocked cross-validation over time blocks ----------------------------------------
+    edges = np.linspace(0, len(t), folds + 1).astype(int)
+    held_before = np.zeros_like(r)
+    held_after = np.zeros_like(r)
+    cv_models = []
+    for k in range(folds):
+        mask = np.ones(len(t), bool)
+        mask[edges[k]:edges[k + 1]] = False
+        if terms:
+            fm = _Fitter(u, r, sig, dt, mask).fit(model, terms)
+        else:
+            fm = model
+        cv_models.append(fm)
+        sl = slice(edges[k], edges[k + 1])
+        pred = fm.response(u, dt) - u
+        held_before[sl] = r[sl]
+        held_after[sl] = (r - pred)[sl]
+    pred_all = model.response(u, dt) - u
+    after = r - pred_all
+
+    # -- findings --------------------------------------------------------------------------
+    findings: list[Finding] = []
+    unc = _param_uncertainty(model, terms, cov)
+    if "servo_lag" in terms:
+        findings.append(Finding("servo_lag", {"tau_s": model.tau},
+                                {"tau_s": unc.get("servo_lag", [np.nan])[0]}, [1, 2, 3, 4, 5, 6],
+                                [], EFFECTS["servo_lag"].explanation, delta["servo_lag"]))
+    if "resonance" in terms:
+        f, zeta, g = model.mode
+        u3 = unc.get("resonance", [np.nan] * 3)
+        findings.append(Finding("resonance", {"frequency_hz": f, "damping_ratio": zeta,
+                                              "gain": g},
+                                {"frequency_hz": u3[0], "damping_ratio": u3[1], "gain": u3[2]},
+                                [1, 2, 3, 4, 5, 6], [], EFFECTS["resonance"].explanation,
+                                delta["resonance"]))
+    bl = [x for x in terms if x.startswith("backlash:")]
+    if bl:
+        legs = sorted(int(x[-1]) for x in bl)
+        findings.append(Finding(
+            "backlash", {f"L{i}": float(model.backlash[i - 1]) for i in legs},
+            {f"L{i}": unc.get(f"backlash:L{i}", [np.nan])[0] for i in legs}, legs, [],
+            EFFECTS["backlash"].explanation, float(sum(delta[x] for x in bl)),
+            {"delta_bic_per_leg": {f"L{x[-1]}": delta[x] for x in bl}}))
+
+    # -- localisation ----------------------------------------------------------------------
+    loc_thresh = 5.0
+    leg_ex = [excess_z(z0[:, i], autocorr_inflation(z0[:, i])) for i in range(6)]
+    # significant (5σ with autocorrelation) *and* material (≥ 20 % excess variance)
+    flagged = [i + 1 for i in range(6)
+               if leg_ex[i] > loc_thresh and np.mean(z0[:, i] ** 2) > 1.2]
+    effect_legs = sorted({leg for f in findings for leg in f.legs if f.name == "backlash"})
+    if findings and any(f.name != "backlash" for f in findings):
+        effect_legs = [1, 2, 3, 4, 5, 6]
+    legs_out = sorted(set(flagged) | set(effect_legs)) if findings else flagged
+    detected = bool(findings) or bool(flagged)
+    cols = [i - 1 for i in legs_out] or list(range(6))
+    windows = excess_windows(t, z0[:, cols], max(20, len(t) // 100), 5.0) if detected else []
+    v = np.gradient(u, dt, axis=0)
+    directions = {}
+    for i in legs_out:
+        up, dn = v[:, i - 1] > 0, v[:, i - 1] < 0
+        directions[f"L{i}"] = {
+            "mean_residual_moving_up_mm": float(r[up, i - 1].mean()) if up.any() else None,
+            "mean_residual_moving_down_mm": float(r[dn, i - 1].mean()) if dn.any() else None}
+    channels = [f"meas_L{i}" for i in legs_out]
+    rms_b = float(np.sqrt(np.mean(r ** 2)))
+    rms_a = float(np.sqrt(np.mean(after ** 2)))
+    if not detected:
+        summary = (f"The measured legs match the nominal servo model within the noise floor "
+                   f"(σ ≈ {1e6 * np.mean(sig):.0f} nm per leg, encoder step {q * 1e6:.0f} nm); "
+                   "no effect is needed.")
+    else:
+        names = ", ".join(f.name + (f" on legs {f.legs}" if f.name == "backlash" else "")
+                          for f in findings) or "none of the library's effects"
+        summary = (f"Following error above the noise floor on {', '.join(channels)} "
+                   f"(RMS {rms_b * 1e6:.1f} nm vs σ ≈ {1e6 * np.mean(sig):.1f} nm); "
+                   f"explained by {names}; RMS after {rms_a * 1e6:.1f} nm.")
+    mismatch = {"detected": detected, "channels": channels, "legs": legs_out,
+                "time_windows": windows, "summary": summary,
+                "excess_sigma_per_leg": dict(zip(LEGS, leg_ex, strict=True)),
+                "motion_directions": directions}
+    fit = _fit_block(r, after, held_before, held_after, "mm")
+    fit["inflation_after"] = infl_after
+    unident = [{"name": n_, "reason": "static geometry/leg effects do not change the encoder-"
+                "measured following error: the loop closes on the encoders (needs a survey with "
+                "external pose measurements)"}
+               for n_ in ("leg_offset", "leg_scale", "joint_position", "compliance",
+                          "thermal_drift")]
+    unident.append({"name": "joint_mount_tilt",
+                    "reason": "joint angle limits only show in a limits recording"})
+    cands = [{"name": k, "best_delta_bic": v_, "selected": k in terms}
+             for k, v_ in sorted(ranking.items(), key=lambda kv: kv[1])]
+    return dict(mismatch=mismatch, findings=findings, fit=fit, unidentifiable=unident,
+                candidates=cands, noise=noise,
+                plot_data={"t": t, "before": r, "after": after, "held_after": held_after,
+                           "sigma": sig, "windows": windows, "channels": list(LEGS),
+                           "units": "mm"})
+
+
+def _param_uncertainty(model: TrackingModel, terms: list[str], cov) -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {}
+    if cov is None:
+        return out
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    k = 0
+    for t in terms:
+        w = 3 if t == "resonance" else 1
+        out[t] = sd[k:k + w].tolist()
+        k += w
+    return out
+
+
+def _fit_block(before: np.ndarray, after: np.ndarray, hb: np.ndarray, ha: np.ndarray,
+               units: str, names: tuple[str, ...] = LEGS) -> dict:
+    def rms(a: np.ndarray, axis=None) -> np.ndarray:
+        return np.sqrt(np.nanmean(a ** 2, axis=axis))
+
+    per = {}
+    for i, nm in enumerate(names):
+        per[nm] = {"rms_before": rms(before[:, i]), "rms_after": rms(after[:, i]),
+                   "max_before": np.nanmax(np.abs(before[:, i])),
+                   "max_after": np.nanmax(np.abs(after[:, i])),
+                   "heldout_rms_before": rms(hb[:, i]), "heldout_rms_after": rms(ha[:, i])}
+    return {"units": units, "rms_before": rms(before), "rms_after": rms(after),
+            "heldout_rms_before": rms(hb), "heldout_rms_after": rms(ha),
+            "max_before": np.nanmax(np.abs(before)), "max_after": np.nanmax(np.abs(after)),
+            "per_channel": per}
