@@ -8,6 +8,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from hexview.diagnose.effects import EFFECTS, limits_geometry
+from hexview.diagnose.noise import detect_quantum
 from hexview.diagnose.result import Diagnosis, Finding
 from hexview.geometry import Geometry, default_geometry, load_geometry
 from hexview.kinematics import leg_lengths
@@ -36,7 +37,12 @@ def check_controller_model(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.nd
     """Channel C0: commanded legs vs IK(nominal, commanded pose). Noise-free, so any structure
     above ``tol_mm`` is a controller-model mismatch; a pivot offset is fitted exactly."""
     r0 = cmd_legs - leg_lengths(geom, cmd_pose)
-    info = {"max_abs_mm": float(np.max(np.abs(r0))) if r0.size else 0.0, "tol_mm": tol_mm}
+    # a recorder that writes cmd_L rounded (fixed decimals, controller units) leaves a rounding
+    # residual of up to half its step: that is not a kinematic-model mismatch
+    step = detect_quantum(cmd_legs, (1e-7, 1e-6, 1e-5, 1e-4, 1e-3))
+    tol_mm = max(tol_mm, 0.5 * step * (1 + 1e-6) + 1e-9 if step > 0 else tol_mm)
+    info = {"max_abs_mm": float(np.max(np.abs(r0))) if r0.size else 0.0, "tol_mm": tol_mm,
+            "cmd_L_step_mm": step}
     if info["max_abs_mm"] <= tol_mm:
         return None, info
 
@@ -131,6 +137,8 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
             from hexview.diagnose.tracking import analyse_tracking_arrays
 
             out = analyse_tracking_arrays(rec.t, cmd_legs, rec.meas_legs, rec.rate_hz, **kw)
+            if out["noise"].get("rate_note"):
+                notes.append(out["noise"]["rate_note"] + ".")
         if c0 is not None:
             out["findings"].append(c0)
             out["mismatch"]["detected"] = True
@@ -148,4 +156,5 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
     return Diagnosis(recording=name, kind=kind, mismatch=out["mismatch"],
                      effects=out["findings"], fit=out["fit"],
                      unidentifiable=out["unidentifiable"], candidates=out["candidates"],
-                     noise=out["noise"], notes=notes, plot_data=out["plot_data"])
+                     noise=out["noise"], notes=notes, extras=out.get("extras", {}),
+                     plot_data=out["plot_data"])

@@ -8,6 +8,8 @@ __all__ = [
     "autocorr_inflation",
     "detect_quantum",
     "diff_noise_sigma",
+    "diff_noise_sigma_rms",
+    "white_noise_sigma",
     "excess_windows",
     "excess_z",
     "lag1",
@@ -19,6 +21,41 @@ def diff_noise_sigma(r: np.ndarray) -> np.ndarray:
     d2 = np.diff(np.asarray(r, float), n=2, axis=0)
     mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
     return 1.4826 * mad / np.sqrt(6.0)
+
+
+def diff_noise_sigma_rms(r: np.ndarray, trim: float = 6.0) -> np.ndarray:
+    """White-noise σ per column from the RMS of second differences, trimmed at ``trim`` robust
+    scales. Unlike the MAD it stays unbiased on quantised data, where the second differences
+    sit on a lattice of encoder steps and their median absolute value jumps by whole steps."""
+    d2 = np.diff(np.asarray(r, float), n=2, axis=0)
+    d2 = d2 - np.median(d2, axis=0)
+    scale = np.maximum(1.4826 * np.median(np.abs(d2), axis=0), np.sqrt(np.mean(d2 * d2, axis=0))
+                       * 0.25)
+    out = np.empty(d2.shape[1])
+    for i in range(d2.shape[1]):
+        c = d2[:, i]
+        c = c[np.abs(c) <= trim * max(scale[i], 1e-300)]
+        out[i] = np.sqrt(np.mean(c * c) / 6.0) if c.size else 0.0
+    return out
+
+
+def white_noise_sigma(r: np.ndarray, quantum: float) -> tuple[np.ndarray, dict]:
+    """The tracking noise floor per column and how it was estimated.
+
+    Without a detected encoder step: the MAD of second differences. With a step ``q``: the
+    smaller of the MAD and the trimmed-RMS estimate (the MAD is biased upward by up to a whole
+    step on lattice data, e.g. 10 nm white noise under 50 nm quantisation reads as 30 nm), but
+    never below the quantisation floor ``q/√12``.
+    """
+    mad = diff_noise_sigma(r)
+    info = {"sigma_from_second_differences_mm": mad.tolist()}
+    if quantum > 0:
+        rms = diff_noise_sigma_rms(r)
+        info["sigma_from_second_differences_rms_mm"] = rms.tolist()
+        sig = np.maximum(np.minimum(mad, rms), quantum / np.sqrt(12.0))
+    else:
+        sig = mad
+    return np.maximum(sig, 1e-7), info
 
 
 def detect_quantum(x: np.ndarray, candidates: tuple[float, ...] = (1e-6, 5e-6, 1e-5, 2e-5,

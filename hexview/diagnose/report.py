@@ -50,7 +50,8 @@ def _series_figures(d: Diagnosis) -> list[tuple[str, str]]:
         ax.set_ylabel(f"L{i + 1} [{unit}]")
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    label = "meas_L − nominal servo(cmd_L)" if d.kind != "survey" else \
+    label = f"meas_L − {d.extras.get('servo_baseline', 'nominal servo')}(cmd_L)" \
+        if d.kind != "survey" else \
         "IK(nominal, ext pose) − meas_L"
     fig.suptitle(f"Leg residuals {label}; grey: noise floor ±1σ; yellow: located windows")
     figs.append(("Residuals per leg, before and after", _png(fig)))
@@ -120,6 +121,17 @@ def render_report(d: Diagnosis) -> str:
     if not d.effects and not d.mismatch.get("detected"):
         parts.append("<p class='ok'><b>Nothing to report:</b> the recording matches the nominal "
                      "model within the noise floor. No effect is needed.</p>")
+    if "servo_baseline" in d.extras:
+        ev = d.extras.get("servo_baseline_evidence", {})
+        rows = [[k, ev.get("delta_bic", {}).get(k), ev.get("profiled_tau_s", {}).get(k)]
+                for k in ev.get("candidates", [])]
+        parts.append("<h2>Servo baseline (null hypothesis)</h2><p>The residual is taken "
+                     f"against <b>{html.escape(str(d.noise.get('nominal_servo')))}</b> "
+                     f"(<code>servo_baseline = {html.escape(d.extras['servo_baseline'])}</code>), "
+                     "the zero-parameter baseline with the highest likelihood on this "
+                     "recording (one shared servo lag profiled out on each). Effects are "
+                     "fitted relative to it.</p>")
+        parts.append(_table(rows, ["baseline", "ΔBIC vs chosen", "profiled lag tau_s"]))
     parts.append(f"<h2>Mismatch</h2><p>{html.escape(d.mismatch['summary'])}</p>")
     parts.append(_table([[k, json.dumps(v)] for k, v in j["mismatch"].items()
                          if k in ("detected", "channels", "legs", "time_windows", "axes")],

@@ -74,6 +74,9 @@ class Diagnosis:
         Every candidate tried, with its best ΔBIC (ranking).
     noise : dict
         The noise floor estimated from the data.
+    extras : dict
+        Kind-specific top-level JSON keys (tracking: ``servo_baseline``, ``"ideal"`` or
+        ``"hexview_nominal"``, and ``servo_baseline_evidence``).
     plot_data : dict
         Arrays for the report (not in the JSON).
     """
@@ -88,6 +91,7 @@ class Diagnosis:
     noise: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     report: str | None = None
+    extras: dict = field(default_factory=dict)
     plot_data: dict = field(default_factory=dict, repr=False)
 
     def to_json(self) -> dict:
@@ -103,6 +107,7 @@ class Diagnosis:
             "candidates": self.candidates,
             "noise": self.noise,
             "notes": self.notes,
+            **self.extras,
         })
 
     def effect_specs(self) -> list[EffectSpec]:

@@ -1,8 +1,12 @@
 """Tracking recordings (channel C1): measured vs commanded leg lengths over time.
 
-The nominal model is the nominal servo (``hexview.sim.ideal_servo_response`` when the simulator
-package provides it, else perfect tracking) applied to the commanded legs. Candidate effects act
-on that response: backlash (per leg), servo_lag and resonance (global), composed
+The null hypothesis includes the nominal servo, chosen by the data among zero-parameter
+baselines (:func:`servo_baselines`): ideal tracking (meas = cmd, a simulator or controller whose
+encoder follows the command exactly) and hexview's own nominal loop
+(``hexview.sim.ideal_servo_response``, when the simulator package is present). The baseline with
+the higher likelihood, with a servo lag profiled out on each so that a lag cannot masquerade as
+the nominal loop's one-tick delay, is used (:func:`select_baseline`). Candidate effects act on
+that response: backlash (per leg), servo_lag and resonance (global), composed
 ``mode(lag(play(u)))``. Static geometry errors are invisible here by construction.
 """
 
@@ -22,13 +26,14 @@ from hexview.diagnose.effects import (
 from hexview.diagnose.noise import (
     autocorr_inflation,
     detect_quantum,
-    diff_noise_sigma,
     excess_windows,
     excess_z,
+    white_noise_sigma,
 )
 from hexview.diagnose.result import Finding
 
-__all__ = ["TrackingModel", "nominal_servo", "analyse_tracking_arrays"]
+__all__ = ["TrackingModel", "analyse_tracking_arrays", "nominal_servo", "select_baseline",
+           "servo_baselines"]
 
 LEGS = tuple(f"L{i}" for i in range(1, 7))
 
@@ -43,6 +48,64 @@ def nominal_servo(cmd_legs: np.ndarray, rate_hz: float) -> tuple[np.ndarray, str
         "hexview.sim.ideal_servo_response"
 
 
+BASELINE_WORDS = {
+    "ideal": "ideal tracking (meas = cmd)",
+    "hexview_nominal": "hexview's nominal servo loop (hexview.sim.ideal_servo_response)",
+}
+
+
+def servo_baselines(cmd_legs: np.ndarray, rate_hz: float) -> dict[str, np.ndarray]:
+    """The zero-parameter null responses to the commanded legs, by name (``ideal`` always;
+    ``hexview_nominal`` when ``hexview.sim`` is importable)."""
+    cmd = np.asarray(cmd_legs, float)
+    out = {"ideal": cmd.copy()}
+    try:
+        from hexview.sim import ideal_servo_response  # type: ignore[attr-defined]
+    except Exception:  # pragma: no cover - the simulator package is optional
+        return out
+    out["hexview_nominal"] = np.asarray(ideal_servo_response(cmd, rate_hz), float)
+    return out
+
+
+def _profiled_lag_rss(r: np.ndarray, u: np.ndarray, sig: np.ndarray, dt: float
+                      ) -> tuple[float, float]:
+    """Whitened RSS of ``r`` after the best non-negative ramp lag ``−tau·v`` (one shared tau),
+    and that tau."""
+    v = np.gradient(u, dt, axis=0) / sig
+    rw = r / sig
+    den = float(np.sum(v * v))
+    tau = max(0.0, -float(np.sum(rw * v)) / den) if den > 0 else 0.0
+    return float(np.sum((rw + tau * v) ** 2)), tau
+
+
+def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig: np.ndarray
+                    ) -> tuple[str, dict[str, np.ndarray], dict]:
+    """Pick the servo baseline by likelihood under the white-noise model ``sig`` (per leg).
+
+    Every baseline has zero parameters, so BIC and likelihood rank them alike. Each is scored
+    with one shared servo lag profiled out (the same extra parameter for all), because the
+    nominal loop's one-tick delay is itself a lag of ``dt``: without profiling, a recording with
+    a real lag of a few ticks would be pulled to the baseline that already lags. Returns the
+    name, all baselines, and the evidence (the ΔBIC of each baseline against the chosen one,
+    also divided by the autocorrelation inflation of the chosen residual).
+    """
+    bases = servo_baselines(cmd_legs, 1.0 / dt)
+    scores = {}
+    taus = {}
+    for name, u in bases.items():
+        scores[name], taus[name] = _profiled_lag_rss(meas_legs - u, u, sig, dt)
+    best = min(scores, key=scores.get)
+    rb = meas_legs - bases[best]
+    vb = np.gradient(bases[best], dt, axis=0)
+    infl = autocorr_inflation((rb + taus[best] * vb) / sig)
+    ev = {"chosen": best, "candidates": list(bases),
+          "delta_bic": {k: v - scores[best] for k, v in scores.items()},
+          "delta_bic_autocorr_corrected": {k: (v - scores[best]) / infl
+                                           for k, v in scores.items()},
+          "profiled_tau_s": taus}
+    return best, bases, ev
+
+
 @dataclass
 class TrackingModel:
     """Parameters of the tracking effects; zero/None means absent."""
@@ -50,9 +113,21 @@ class TrackingModel:
     tau: float = 0.0
     mode: tuple[float, float, float] | None = None  # (freq_hz, zeta, gain)
     backlash: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    #: how the lag acts: ``first_order`` (backward-Euler lag, tau·ẋ + x = u) or ``velocity``
+    #: (the DESIGN.md first-order statement itself, x = u − tau·u̇); they agree on ramps and
+    #: differ by ≈ tau²·ü, which matters at millisecond lags
+    lag_form: str = "first_order"
 
     def copy(self) -> TrackingModel:
-        return TrackingModel(self.tau, self.mode, self.backlash.copy())
+        return TrackingModel(self.tau, self.mode, self.backlash.copy(), self.lag_form)
+
+    def drive(self, u: np.ndarray, dt: float) -> np.ndarray:
+        """The lagged drive ``x`` for the baseline response ``u`` (columns as given)."""
+        if self.tau <= 0:
+            return u
+        if self.lag_form == "velocity":
+            return u - self.tau * np.gradient(u, dt, axis=0)
+        return first_order_lag(u, self.tau, dt)
 
     def response(self, u: np.ndarray, dt: float, legs: list[int] | None = None) -> np.ndarray:
         """Predicted measured legs for the nominal response ``u`` (N, 6) (or its columns).
@@ -61,9 +136,7 @@ class TrackingModel:
         the mode driven by the drive accelerations.
         """
         idx = list(range(6)) if legs is None else legs
-        x = u[:, idx]
-        if self.tau > 0:
-            x = first_order_lag(x, self.tau, dt)
+        x = self.drive(u[:, idx], dt)
         b = self.backlash[idx]
         y = play(x, b) if np.any(b > 0) else x
         if self.mode is not None:
@@ -148,7 +221,7 @@ class _Fitter:
             mm.tau = float(np.clip(-np.sum(res * v) / den, 1e-5, 1.0)) if den > 0 else 1e-3
         elif term == "resonance":
             best = (np.inf, None)
-            x0 = first_order_lag(self.u, m.tau, self.dt)
+            x0 = m.drive(self.u, self.dt)
             rw = res / self.sig
             for f in np.geomspace(1.0, min(300.0, 0.3 / self.dt), 16):
                 for zeta in (0.02, 0.07, 0.2, 0.5):
@@ -204,22 +277,39 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     ``screen`` are fitted fully.
     """
     t = np.asarray(t, float)
-    dt = float(np.median(np.diff(t))) if rate_hz is None else 1.0 / rate_hz
-    u, servo_src = nominal_servo(cmd_legs, 1.0 / dt)
-    r = meas_legs - u
+    # one row per controller tick: the sample spacing is the data; the metadata rate only has
+    # to agree with it (a foreign recorder may state another rate, or none)
+    dt_t = float(np.median(np.diff(t))) if t.size > 1 else np.nan
+    rate_note = None
+    if np.isfinite(dt_t) and dt_t > 0:
+        dt = dt_t
+        if rate_hz is not None and abs(rate_hz * dt_t - 1.0) > 1e-3:
+            rate_note = (f"rate_hz metadata ({rate_hz:g} Hz) disagrees with the sample times "
+                         f"({1.0 / dt_t:g} Hz); the sample times were used")
+    elif rate_hz:
+        dt = 1.0 / rate_hz
+    else:
+        raise ValueError("tracking recording: no usable sample times and no rate_hz")
+    meas_legs = np.asarray(meas_legs, float)
+    cmd_legs = np.asarray(cmd_legs, float)
     q = detect_quantum(meas_legs)
-    sig_diff = diff_noise_sigma(r)
-    sig = np.maximum(sig_diff, q / np.sqrt(12.0))
-    sig = np.maximum(sig, 1e-7)
+    # the noise floor from second differences hardly depends on the baseline (both are smooth)
+    sig0, _ = white_noise_sigma(meas_legs - cmd_legs, q)
+    baseline, bases, base_ev = select_baseline(cmd_legs, meas_legs, dt, sig0)
+    u = bases[baseline]
+    servo_src = BASELINE_WORDS[baseline]
+    r = meas_legs - u
+    sig, sig_info = white_noise_sigma(r, q)
     n = r.size
     fitter = _Fitter(u, r, sig, dt)
     z0 = r / sig
     infl0 = autocorr_inflation(z0)
-    noise = {"sigma_mm": sig.tolist(), "quantum_mm": q,
-             "sigma_from_second_differences_mm": sig_diff.tolist(),
+    noise = {"sigma_mm": sig.tolist(), "quantum_mm": q, **sig_info,
              "lag1_autocorrelation_baseline": float(np.mean(
                  [np.corrcoef(z0[1:, i], z0[:-1, i])[0, 1] for i in range(6)])),
-             "inflation_baseline": infl0, "nominal_servo": servo_src, "sample_time_s": dt}
+             "inflation_baseline": infl0, "nominal_servo": servo_src, "servo_baseline": baseline,
+             "servo_baseline_evidence": base_ev, "sample_time_s": dt,
+             **({"rate_note": rate_note} if rate_note else {})}
 
     # -- greedy forward selection ---------------------------------------------------------
     model = TrackingModel()
@@ -241,6 +331,14 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
             cand = fitter.fit(starts[term], [term])
             zc = fitter.z(cand)
             rss_c = float(np.sum(zc ** 2))
+            if term == "servo_lag":
+                # the data choose the lag's form (same parameter count, so by likelihood)
+                alt = starts[term].copy()
+                alt.lag_form = "velocity"
+                alt = fitter.fit(alt, [term])
+                za = fitter.z(alt)
+                if float(np.sum(za ** 2)) < rss_c:
+                    cand, zc, rss_c = alt, za, float(np.sum(za ** 2))
             k_new = _n_params([term])
             scored.append((rss_c - rss_cur + k_new * np.log(n), term, cand, rss_c, zc, k_new))
         # rank on the plain BIC, test the winner with the autocorrelation correction
@@ -290,7 +388,8 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     if "servo_lag" in terms:
         findings.append(Finding("servo_lag", {"tau_s": model.tau},
                                 {"tau_s": unc.get("servo_lag", [np.nan])[0]}, [1, 2, 3, 4, 5, 6],
-                                [], EFFECTS["servo_lag"].explanation, delta["servo_lag"]))
+                                [], EFFECTS["servo_lag"].explanation, delta["servo_lag"],
+                                {"lag_form": model.lag_form}))
     if "resonance" in terms:
         f, zeta, g = model.mode
         u3 = unc.get("resonance", [np.nan] * 3)
@@ -331,6 +430,15 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     channels = [f"meas_L{i}" for i in legs_out]
     rms_b = float(np.sqrt(np.mean(r ** 2)))
     rms_a = float(np.sqrt(np.mean(after ** 2)))
+    others = [k for k in base_ev["delta_bic"] if k != baseline]
+    if others:
+        dmin = min(base_ev["delta_bic_autocorr_corrected"][k] for k in others)
+        how = (f"chosen by the data over {', '.join(BASELINE_WORDS[k] for k in others)}, "
+               f"ΔBIC {-dmin:.3g}" + ("; the two are indistinguishable here" if dmin < 10
+                                      else ""))
+    else:
+        how = "the only baseline available"
+    base_words = f"Servo baseline: {servo_src} ({how})."
     if not detected:
         summary = (f"The measured legs match the nominal servo model within the noise floor "
                    f"(σ ≈ {1e6 * np.mean(sig):.0f} nm per leg, encoder step {q * 1e6:.0f} nm); "
@@ -341,6 +449,7 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         summary = (f"Following error above the noise floor on {', '.join(channels)} "
                    f"(RMS {rms_b * 1e6:.1f} nm vs σ ≈ {1e6 * np.mean(sig):.1f} nm); "
                    f"explained by {names}; RMS after {rms_a * 1e6:.1f} nm.")
+    summary = f"{summary} {base_words}"
     mismatch = {"detected": detected, "channels": channels, "legs": legs_out,
                 "time_windows": windows, "summary": summary,
                 "excess_sigma_per_leg": dict(zip(LEGS, leg_ex, strict=True)),
@@ -358,6 +467,7 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
              for k, v_ in sorted(ranking.items(), key=lambda kv: kv[1])]
     return dict(mismatch=mismatch, findings=findings, fit=fit, unidentifiable=unident,
                 candidates=cands, noise=noise,
+                extras={"servo_baseline": baseline, "servo_baseline_evidence": base_ev},
                 plot_data={"t": t, "before": r, "after": after, "held_after": held_after,
                            "sigma": sig, "windows": windows, "channels": list(LEGS),
                            "units": "mm"})

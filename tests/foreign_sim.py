@@ -1,0 +1,128 @@
+"""A second, deliberately different simulator ("someone else's"), for blind diagnosis tests.
+
+It shares no code with ``hexview.sim``: an *ideal* servo (the encoder follows the command
+exactly), white noise and 50 nm quantisation, and each effect written directly from its
+DESIGN.md §4 definition. Only the DESIGN.md file formats are common, so
+``hexview diagnose`` must work on these recordings without knowing how they were made.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hexview.geometry import Geometry, default_geometry_path
+from hexview.kinematics import forward_kinematics, leg_lengths
+from hexview.recording import CMD_LEGS, CMD_POSE, EXT_POSE, MEAS_LEGS, write_recording
+
+QUANTUM_MM = 50e-6
+
+
+def smooth_path(duration_s: float = 12.0, rate_hz: float = 2000.0, seed: int = 0) -> tuple:
+    """A smooth multi-axis excursion with several reversals per axis: (t, poses)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration_s * rate_hz)) / rate_hz
+    poses = np.zeros((len(t), 6))
+    amp = np.array([6.0, 6.0, 2.0, 0.4, 0.4, 1.0])
+    for j in range(6):
+        for _ in range(3):
+            f = rng.uniform(0.05, 0.35)
+            poses[:, j] += amp[j] / 3 * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    poses -= poses[0]  # start at home
+    return t, poses
+
+
+def _play(cmd: np.ndarray, width: float) -> np.ndarray:
+    """Backlash as a play operator: the output moves only when the input pushes it."""
+    out = np.empty_like(cmd)
+    x = cmd[0]
+    half = width / 2
+    for k, c in enumerate(cmd):
+        if c - x > half:
+            x = c - half
+        elif x - c > half:
+            x = c + half
+        out[k] = x
+    return out
+
+
+def tracking(geom: Geometry, path: Path, effect: dict | None = None, seed: int = 0,
+             noise_mm: float = 10e-6, duration_s: float = 12.0, rate_hz: float = 2000.0,
+             with_cmd_legs: bool = True, rate_metadata: bool = True) -> Path:
+    """Write a tracking recording; ``effect`` = {"name": ..., **params} or None (null).
+
+    ``with_cmd_legs=False`` leaves out the cmd_L columns, ``rate_metadata=False`` the
+    ``rate_hz`` metadata (a recorder that states neither)."""
+    rng = np.random.default_rng(seed + 1000)
+    t, poses = smooth_path(duration_s, rate_hz, seed=seed)
+    cmd = leg_lengths(geom, poses)
+    meas = cmd.copy()
+    if effect is not None:
+        name = effect["name"]
+        if name == "servo_lag":
+            meas -= effect["tau_s"] * np.gradient(cmd, t, axis=0)
+        elif name == "backlash":
+            for key, width in effect.items():
+                if key.startswith("L"):
+                    i = int(key[1:]) - 1
+                    meas[:, i] = _play(cmd[:, i], width)
+        else:
+            raise ValueError(name)
+    meas = np.round((meas + rng.normal(0, noise_mm, meas.shape)) / QUANTUM_MM) * QUANTUM_MM
+    data = {"t": t}
+    data.update({c: poses[:, i] for i, c in enumerate(CMD_POSE)})
+    if with_cmd_legs:
+        data.update({c: cmd[:, i] for i, c in enumerate(CMD_LEGS)})
+    data.update({c: meas[:, i] for i, c in enumerate(MEAS_LEGS)})
+    meta = {"kind": "tracking", "geometry": str(default_geometry_path())}
+    if rate_metadata:
+        meta["rate_hz"] = rate_hz
+    return write_recording(path, data, meta)
+
+
+def survey(geom: Geometry, path: Path, effect: dict | None = None, seed: int = 0,
+           n_poses: int = 60, noise_um: float = 0.05) -> Path:
+    """Write a survey recording: settled poses, legs at their commands, ext pose measured."""
+    rng = np.random.default_rng(seed + 2000)
+    poses = rng.uniform(-1, 1, (n_poses, 6)) * [20, 20, 8, 4, 4, 8]
+    poses[0] = 0
+    cmd = leg_lengths(geom, poses)
+    real_geom, real_len = geom, cmd.copy()
+    if effect is not None:
+        name = effect["name"]
+        if name == "leg_offset":
+            for key, v in effect.items():
+                if key.startswith("L"):
+                    real_len[:, int(key[1:]) - 1] += v
+        elif name == "leg_scale":
+            home = geom.home_lengths
+            for key, v in effect.items():
+                if key.startswith("L"):
+                    i = int(key[1:]) - 1
+                    real_len[:, i] = home[i] + (1 + v * 1e-6) * (cmd[:, i] - home[i])
+        elif name == "joint_position":
+            base, plat = geom.base_joints.copy(), geom.platform_joints.copy()
+            for key, v in effect.items():
+                if key == "name":
+                    continue
+                which, axis = key.split("_")
+                j = int("".join(ch for ch in which if ch.isdigit())) - 1
+                arr = base if which.startswith("base") else plat
+                arr[j, "xyz".index(axis[1])] += v
+            real_geom = geom.replace(base_joints=base, platform_joints=plat)
+        else:
+            raise ValueError(name)
+    fk = forward_kinematics(real_geom, real_len, seed=poses)
+    assert fk.all_converged
+    ext = fk.poses.copy()
+    ext[:, :3] += rng.normal(0, noise_um * 1e-3, (n_poses, 3))
+    ext[:, 3:] += rng.normal(0, noise_um * 1e-6 * 180 / np.pi, (n_poses, 3))
+    meas = np.round(cmd / QUANTUM_MM) * QUANTUM_MM
+    data = {"t": np.arange(n_poses, dtype=float) * 2.0}
+    data.update({c: poses[:, i] for i, c in enumerate(CMD_POSE)})
+    data.update({c: cmd[:, i] for i, c in enumerate(CMD_LEGS)})
+    data.update({c: meas[:, i] for i, c in enumerate(MEAS_LEGS)})
+    data.update({c: ext[:, i] for i, c in enumerate(EXT_POSE)})
+    return write_recording(path, data, {"kind": "survey",
+                                        "geometry": str(default_geometry_path())})

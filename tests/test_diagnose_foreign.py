@@ -1,0 +1,170 @@
+"""Blind diagnosis of recordings made by someone else's simulator (tests/foreign_sim.py).
+
+foreign_sim shares no code with hexview.sim or hexview.diagnose: its servo is ideal (the encoder
+follows the command exactly), with 10 nm white noise and 50 nm quantisation, and each effect is
+written straight from its DESIGN.md §4 definition. Only the file format is common. So the
+diagnosis must choose the "ideal" servo baseline by itself, report nothing on the nulls and find
+the injected effect relative to that baseline.
+
+Development (tuning) seeds were 4 and 100–105; the seeds below were not used for tuning.
+The noise floor here is σ ≈ 17.5 nm per leg sample (10 nm ⊕ 50 nm/√12).
+"""
+
+from __future__ import annotations
+
+import foreign_sim as fs
+import numpy as np
+import pytest
+
+from hexview.diagnose import diagnose
+from hexview.geometry import default_geometry
+from hexview.recording import read_recording, write_recording
+
+SEEDS = (11, 12, 13)
+NULL_SEEDS = (11, 12, 13, 14, 15)
+DURATION_S = 6.0  # half the default run: still several reversals per leg, and fast
+
+
+@pytest.fixture(scope="module")
+def geom():
+    return default_geometry()
+
+
+def _amp(seed: int, lo: float, hi: float, salt: int) -> float:
+    return float(np.random.default_rng(10_000 * salt + seed).uniform(lo, hi))
+
+
+def _leg(seed: int, salt: int) -> int:
+    return int(np.random.default_rng(10_000 * salt + seed).integers(1, 7))
+
+
+def _names(d) -> list[str]:
+    return [f.name for f in d.effects]
+
+
+def _gain(d) -> float:
+    return d.fit["heldout_rms_before"] / d.fit["heldout_rms_after"]
+
+
+# -- tracking ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", NULL_SEEDS)
+def test_foreign_tracking_null_reports_nothing(tmp_path, geom, seed):
+    d = diagnose(fs.tracking(geom, tmp_path / "null.csv", None, seed, duration_s=DURATION_S))
+    j = d.to_json()
+    assert j["effects"] == [], j["mismatch"]["summary"]
+    assert j["mismatch"]["detected"] is False
+    assert j["servo_baseline"] == "ideal"
+    assert "ideal tracking" in j["mismatch"]["summary"]
+    # the noise floor is estimated right on quantised data (not the MAD's whole-step bias)
+    assert np.allclose(j["noise"]["sigma_mm"], np.hypot(10e-6, 50e-6 / np.sqrt(12)), rtol=0.1)
+
+
+def test_foreign_tracking_null_full_length(tmp_path, geom):
+    """The lead's reproduction, at the simulator's default length, on a held-out seed."""
+    d = diagnose(fs.tracking(geom, tmp_path / "null.csv", None, seed=21))
+    assert d.effects == [] and not d.mismatch["detected"]
+    assert d.to_json()["servo_baseline"] == "ideal"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_foreign_servo_lag(tmp_path, geom, seed):
+    tau = _amp(seed, 1e-3, 4e-3, 1)
+    d = diagnose(fs.tracking(geom, tmp_path / "lag.csv", {"name": "servo_lag", "tau_s": tau},
+                             seed, duration_s=DURATION_S))
+    assert _names(d) == ["servo_lag"], d.mismatch["summary"]
+    assert abs(d.effects[0].params["tau_s"] / tau - 1) < 0.25
+    assert d.to_json()["servo_baseline"] == "ideal"
+    assert _gain(d) >= 2.0, d.fit
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("size", ["small", "large"])
+def test_foreign_backlash(tmp_path, geom, seed, size):
+    # small: ±2–7 σ per sample after a reversal; large: the 0.3–0.8 µm of the brief
+    lo, hi = (0.08e-3, 0.25e-3) if size == "small" else (0.3e-3, 0.8e-3)
+    salt = 2 if size == "small" else 3
+    leg, width = _leg(seed, salt), _amp(seed, lo, hi, salt)
+    d = diagnose(fs.tracking(geom, tmp_path / "bl.csv", {"name": "backlash", f"L{leg}": width},
+                             seed, duration_s=DURATION_S))
+    assert _names(d) == ["backlash"], d.mismatch["summary"]
+    assert d.effects[0].legs == [leg]
+    assert abs(d.effects[0].params[f"L{leg}"] / width - 1) < 0.25
+    assert leg in d.mismatch["legs"]
+    if size == "large":
+        assert _gain(d) >= 2.0, d.fit
+
+
+def test_foreign_tracking_other_recorders(tmp_path, geom):
+    """No cmd_L columns; 1 kHz without rate_hz metadata; 500 Hz; a wrong rate_hz."""
+    eff = {"name": "servo_lag", "tau_s": 2e-3}
+    p = fs.tracking(geom, tmp_path / "a.csv", eff, 16, duration_s=DURATION_S, with_cmd_legs=False)
+    d = diagnose(p)
+    assert _names(d) == ["servo_lag"] and abs(d.effects[0].params["tau_s"] / 2e-3 - 1) < 0.25
+    assert any("no cmd_L" in n for n in d.notes)
+    for rate in (1000.0, 500.0):
+        p = fs.tracking(geom, tmp_path / "b.csv", eff, 17, duration_s=DURATION_S,
+                        rate_hz=rate, rate_metadata=rate != 1000.0)
+        d = diagnose(p)
+        assert _names(d) == ["servo_lag"], (rate, d.mismatch["summary"])
+        assert abs(d.effects[0].params["tau_s"] / 2e-3 - 1) < 0.25
+        p = fs.tracking(geom, tmp_path / "c.csv", None, 17, duration_s=DURATION_S, rate_hz=rate)
+        assert diagnose(p).effects == []
+    # metadata that states the wrong rate: the sample times win, with a note
+    rec = read_recording(fs.tracking(geom, tmp_path / "d.csv", eff, 18, duration_s=DURATION_S))
+    p = write_recording(tmp_path / "e.csv", rec.data, {**rec.metadata, "rate_hz": 1000})
+    d = diagnose(p)
+    assert _names(d) == ["servo_lag"] and abs(d.effects[0].params["tau_s"] / 2e-3 - 1) < 0.25
+    assert any("disagrees with the sample times" in n for n in d.notes)
+
+
+def test_foreign_rounded_cmd_legs_are_not_a_controller_mismatch(tmp_path, geom):
+    """A recorder writing cmd_L with 5 decimals (10 nm steps) is not another kinematic model."""
+    rec = read_recording(fs.tracking(geom, tmp_path / "a.csv", None, 19, duration_s=DURATION_S))
+    data = dict(rec.data)
+    for i in range(1, 7):
+        data[f"cmd_L{i}"] = np.round(data[f"cmd_L{i}"], 5)
+    d = diagnose(write_recording(tmp_path / "b.csv", data, rec.metadata))
+    assert d.effects == [] and not d.mismatch["detected"]
+    assert not any("cmd_L differs" in n for n in d.notes)
+
+
+def test_hexview_sim_recording_keeps_the_hexview_baseline(geom):
+    pytest.importorskip("hexview.sim")
+    from hexview.diagnose.injection import draw_case, run_case
+
+    o = run_case(geom, draw_case("tracking", "null", 3), keep=True)
+    j = o.diagnosis.to_json()
+    assert j["servo_baseline"] == "hexview_nominal" and j["effects"] == []
+    assert j["servo_baseline_evidence"]["delta_bic_autocorr_corrected"]["ideal"] > 100
+
+
+# -- survey ------------------------------------------------------------------------------------
+def _survey_case(seed: int, name: str | None) -> dict | None:
+    leg, sign = _leg(seed, 4), (-1.0) ** _leg(seed, 5)
+    if name is None:
+        return None
+    if name == "leg_offset":
+        return {"name": name, f"L{leg}": sign * _amp(seed, 0.2e-3, 0.6e-3, 6)}
+    if name == "leg_scale":
+        return {"name": name, f"L{leg}": sign * _amp(seed, 10.0, 30.0, 7)}
+    return {"name": name, f"base{leg}_dx": sign * _amp(seed, 2e-3, 5e-3, 8)}
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_foreign_survey(tmp_path, geom, seed):
+    null = diagnose(fs.survey(geom, tmp_path / "s0.csv", None, seed))
+    assert null.effects == [] and not null.mismatch["detected"], null.mismatch["summary"]
+    floor = null.fit["heldout_rms_before"]
+    for name in ("leg_offset", "leg_scale", "joint_position"):
+        eff = _survey_case(seed, name)
+        d = diagnose(fs.survey(geom, tmp_path / f"{name}.csv", eff, seed))
+        assert _names(d) == [name], (eff, d.mismatch["summary"])
+        key, true = next((k, v) for k, v in eff.items() if k != "name")
+        got = d.effects[0].params[key]
+        assert abs(got / true - 1) < 0.25, (eff, d.effects[0].params)
+        if name == "joint_position":
+            assert d.effects[0].joints == [key.split("_")[0]]
+        else:
+            assert d.effects[0].legs == [int(key[1:])]
+        if d.fit["heldout_rms_before"] >= 3 * floor:  # clearly above the noise
+            assert _gain(d) >= 2.0, (eff, d.fit)
