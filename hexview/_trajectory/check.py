@@ -152,18 +152,19 @@ def _check_range(lo, hi, poses, vel, acc, base, plat, home_z, lmin, lmax, base_a
         closest_leg[2 + k] = closest_cos_leg[k]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def check_kernel(poses, vel, acc, base, plat, home_z, lmin, lmax, base_axes, plat_axes,
                  plat_moving, incl_max_deg, vlim, alim, scales, store, legs_out, ldot_out,
                  lddot_out, worst_norm, worst_code, worst_raw, mask, closest_val, closest_idx,
                  closest_leg):  # pragma: no cover - compiled
-    """:func:`_check_range` over all samples in chunks (serial: on the 2 shared cores numba
-    threads cost more than they gave); ``closest_*`` are
-    ``(n_chunks, 7)`` arrays, one row per chunk (reduce them afterwards)."""
+    """:func:`_check_range` over all samples in chunks, the chunks in parallel threads (each
+    writes only its own samples and its own row of ``closest_*``, which are ``(n_chunks, 7)``
+    arrays reduced afterwards). On two idle cores this halves the wall time; on a loaded
+    machine the threads mostly add CPU time."""
     n = poses.shape[0]
     n_chunks = closest_val.shape[0]
     size = (n + n_chunks - 1) // n_chunks
-    for k in range(n_chunks):
+    for k in numba.prange(n_chunks):
         lo = min(n, k * size)
         hi = min(n, lo + size)
         _check_range(lo, hi, poses, vel, acc, base, plat, home_z, lmin, lmax, base_axes,
