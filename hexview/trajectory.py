@@ -748,6 +748,7 @@ def plan(
     rate_hz: float = DEFAULT_RATE_HZ,
     pass_through: bool | Any = False,
     pass_fraction: float = 0.5,
+    dwell_s: float = 0.0,
     source: str = "<plan>",
 ) -> Trajectory:
     """Plan a jerk-limited trajectory through waypoints and sample it at the controller rate.
@@ -769,6 +770,9 @@ def plan(
     pass_fraction : float in (0, 1]
         At a pass-through waypoint every axis could still stop within this fraction of the
         shorter adjacent segment, which bounds the speed there and avoids overshoot.
+    dwell_s : float, s
+        Hold still this long after arriving at every stop waypoint (rounded to whole cycles),
+        e.g. to measure settling as in the paper's Table 3. Default 0: leave at once.
     source : str
 
     Returns
@@ -788,14 +792,17 @@ def plan(
         raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
     if not 0 < pass_fraction <= 1:
         raise ValueError(f"pass_fraction must be in (0, 1], got {pass_fraction!r}")
+    if not (math.isfinite(dwell_s) and dwell_s >= 0):
+        raise ValueError(f"dwell_s must be a number ≥ 0, got {dwell_s!r}")
     m = w.shape[0]
     through = np.broadcast_to(np.asarray(pass_through, dtype=bool), (m,)).copy()
     through[[0, -1]] = False
     vmax, amax, jmax = (np.array(x) for x in (limits.velocity, limits.acceleration,
                                               limits.jerk))
     wv = pass_through_velocities(w, through, vmax, amax, jmax, pass_fraction)
-    chain = chain_segments(w, wv, vmax, amax, jmax, rate_hz)
-    n = int(chain.waypoint_samples[-1]) + 1
+    chain = chain_segments(w, wv, vmax, amax, jmax, rate_hz,
+                           dwell_samples=int(round(dwell_s * rate_hz)))
+    n = int(chain.end_sample) + 1
     t = np.arange(n) / rate_hz
     pos, vel, acc, jerk = evaluate_tables(chain.tables, t)
     idx = chain.waypoint_samples

@@ -292,3 +292,26 @@ def test_plan_command(tmp_path, capsys) -> None:
     assert (tmp_path / "bad.traj.csv").exists()  # written for an infeasible plan too
     assert main(["plan", str(tmp_path / "missing.csv"), "--geometry", str(geo)]) == 2
     assert "missing.csv" in capsys.readouterr().err
+
+
+def test_dwell_holds_at_every_stop_waypoint():
+    from hexview.trajectory import plan
+
+    w = np.array([[0, 0, 0, 0, 0, 0], [2.0, 1, 0, 0, 0, 0], [0, 0, 0.5, 0, 0, 0.2]])
+    plain = plan(w)
+    held = plan(w, dwell_s=0.25)
+    n_hold = 500  # 0.25 s at 2 kHz
+    assert len(held.t) == len(plain.t) + 2 * n_hold  # after waypoints 2 and 3
+    for k, i in enumerate(held.waypoint_indices):
+        np.testing.assert_array_equal(held.poses[i], w[k])
+    i2 = held.waypoint_indices[1]
+    hold = held.poses[i2:i2 + n_hold + 1]
+    np.testing.assert_array_equal(hold, np.broadcast_to(w[1], hold.shape))
+    assert np.all(held.velocities[i2:i2 + n_hold + 1] == 0)
+    # the next segment is the same motion, only later
+    i3 = held.waypoint_indices[2]
+    np.testing.assert_allclose(held.poses[i2 + n_hold:i3 + 1],
+                               plain.poses[plain.waypoint_indices[1]:plain.waypoint_indices[2] + 1],
+                               atol=1e-12)
+    with pytest.raises(ValueError, match="dwell_s"):
+        plan(w, dwell_s=-1)

@@ -36,6 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pass-through", action="store_true",
                    help="pass every interior waypoint without stopping (else only those with "
                    "pass_through=1 in the file)")
+    p.add_argument("--dwell", type=float, default=0.0, metavar="S",
+                   help="hold still this long at every stop waypoint, s (default 0), e.g. to "
+                   "measure settling with `hexview settle`")
     p.add_argument("--leg-velocity", type=float, default=10.0, metavar="MM_S",
                    help="leg velocity limit checked, mm/s (default 10)")
     p.add_argument("--leg-acceleration", type=float, default=500.0, metavar="MM_S2",
@@ -85,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         through[:] = True
     try:
         traj = plan(waypoints, limits, rate_hz=args.rate, pass_through=through,
-                    source=str(args.waypoints))
+                    dwell_s=args.dwell, source=str(args.waypoints))
     except ValueError as exc:
         raise UserError(f"{args.waypoints}: {exc}") from None
     vt = certify(geom, traj, vlimits)

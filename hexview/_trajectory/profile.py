@@ -36,6 +36,8 @@ class ChainResult:
     waypoint_samples: np.ndarray
     #: (M-1,) segment durations in s (integer multiples of the sample period)
     durations: np.ndarray
+    #: index of the last sample (the last waypoint, or the end of its dwell)
+    end_sample: int = 0
 
 
 def stopping_speed(dist: np.ndarray, acc: np.ndarray, jerk: np.ndarray) -> np.ndarray:
@@ -114,14 +116,16 @@ def _profile_pieces(prof, t0: float, t_end: float, out: list[list[np.ndarray]]) 
 
 def chain_segments(
     waypoints: np.ndarray, velocities: np.ndarray, vmax: np.ndarray, amax: np.ndarray,
-    jmax: np.ndarray, rate_hz: float,
+    jmax: np.ndarray, rate_hz: float, dwell_samples: int = 0,
 ) -> ChainResult:
     """Plan one phase-synchronised, duration-discretised ruckig segment per waypoint pair.
 
     Each segment starts at its waypoint exactly, with the velocity and acceleration of the
     previous segment's ``at_time(duration)`` end state, and ends at the next waypoint with the
     requested velocity and zero acceleration. Durations are integer multiples of ``1/rate_hz``,
-    so every waypoint falls on a sample.
+    so every waypoint falls on a sample. With ``dwell_samples`` > 0 the platform holds still
+    that many cycles after arriving at every stop waypoint (for move-and-settle measurements);
+    the waypoint's sample is its arrival.
     """
     from ruckig import (
         DurationDiscretization,
@@ -181,6 +185,12 @@ def chain_segments(
         durations[k] = n_seg / rate_hz
         n0 += n_seg
         samples[k + 1] = n0
+        if dwell_samples > 0 and not velocities[k + 1].any():
+            for d in range(DOF):  # a constant piece: at rest on the waypoint
+                for lst, val in zip(pieces[d], (t_end, b[d], 0.0, 0.0, 0.0), strict=True):
+                    lst.append(val)
+            cur_v, cur_a = np.zeros(DOF), np.zeros(DOF)
+            n0 += dwell_samples
     tables = []
     for d in range(DOF):
         st, pp, vv, aa, jj = (np.asarray(x, float) for x in pieces[d])
@@ -188,7 +198,8 @@ def chain_segments(
             st, pp = np.zeros(1), np.array([waypoints[0, d]])
             vv, aa, jj = np.zeros(1), np.zeros(1), np.zeros(1)
         tables.append(PieceTable(st, pp, vv, aa, jj))
-    return ChainResult(tables=tables, waypoint_samples=samples, durations=durations)
+    return ChainResult(tables=tables, waypoint_samples=samples, durations=durations,
+                       end_sample=n0)
 
 
 def evaluate_tables(
