@@ -22,6 +22,8 @@ __all__ = [
     "jacobian",
     "leg_lengths",
     "leg_vectors",
+    "pivot_pose_from_pose",
+    "pose_from_pivot_pose",
     "rotation_from_angles",
     "angles_from_rotation",
 ]
@@ -311,3 +313,27 @@ def forward_kinematics(
         residual=residual.reshape(lead),
         same_branch=same_branch.reshape(lead),
     )
+
+
+def pose_from_pivot_pose(poses: np.ndarray, pivot_mm: np.ndarray) -> np.ndarray:
+    """Convert poses about another pivot (tool point) to the default pivot of DESIGN.md §1.
+
+    A pose ``(x, y, z, rx, ry, rz)`` about a pivot at ``pivot_mm`` (platform frame, mm, relative
+    to the platform frame origin) moves that point by (x, y, z) and rotates about it. The same
+    platform placement about the default pivot has the same angles and the translation
+    ``(x, y, z) + (I − R)·pivot``. Shapes ``(..., 6)``; ``pivot_mm`` is ``(3,)``.
+    """
+    p = np.asarray(poses, dtype=float)
+    c = np.asarray(pivot_mm, dtype=float).reshape(3)
+    out = p.copy()
+    out[..., :3] += c - np.einsum("...jk,k->...j", rotation_from_angles(p[..., 3:]), c)
+    return out
+
+
+def pivot_pose_from_pose(poses: np.ndarray, pivot_mm: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`pose_from_pivot_pose`: default-pivot poses → poses about ``pivot_mm``."""
+    p = np.asarray(poses, dtype=float)
+    c = np.asarray(pivot_mm, dtype=float).reshape(3)
+    out = p.copy()
+    out[..., :3] -= c - np.einsum("...jk,k->...j", rotation_from_angles(p[..., 3:]), c)
+    return out

@@ -18,6 +18,7 @@ import numpy as np
 
 from hexview.constraints import CONSTRAINTS, raw_margins
 from hexview.geometry import Geometry
+from hexview.kinematics import pose_from_pivot_pose
 
 __all__ = [
     "AXES",
@@ -72,6 +73,7 @@ def axis_limits(
     tol: float = 1e-7,
     origin: np.ndarray | None = None,
     axes: tuple[str, ...] = AXES,
+    pivot: np.ndarray | None = None,
 ) -> dict[str, AxisLimit]:
     """Limits along each axis in both directions by bracketing and bisection.
 
@@ -91,6 +93,10 @@ def axis_limits(
         Pose to search from (default home); limits are reported as absolute coordinates.
     axes : tuple of str
         Subset of :data:`AXES` to search.
+    pivot : (3,) array, mm, optional
+        Rotate about this point (platform frame, relative to the default pivot) instead of the
+        default pivot, as a controller with a tool frame / settable pivot does; poses (and
+        ``origin``) are then about that point (see :func:`hexview.kinematics.pose_from_pivot_pose`).
 
     Returns
     -------
@@ -109,10 +115,12 @@ def axis_limits(
     dirs = np.zeros((idx.size, 6))
     dirs[np.arange(idx.size), idx] = sign
 
-    def poses_at(dist: np.ndarray) -> np.ndarray:  # dist (R, K) -> (R, K, 6)
-        return origin + dist[..., None] * dirs[:, None, :]
+    def poses_at(dist: np.ndarray) -> np.ndarray:  # dist (R, K) -> (R, K, 6), default pivot
+        poses = origin + dist[..., None] * dirs[:, None, :]
+        return poses if pivot is None else pose_from_pivot_pose(poses, pivot)
 
-    if np.min(raw_margins(geom, origin)) < 0:
+    start = origin if pivot is None else pose_from_pivot_pose(origin, pivot)
+    if np.min(raw_margins(geom, start)) < 0:
         raise ValueError(f"start pose {origin.tolist()} is infeasible for {geom.name}")
 
     # Bracketing: evaluate every outward step of every ray in one batch.

@@ -117,3 +117,22 @@ def test_condition_number(classic):
     # a degenerate platform (all joints at the centre) is singular
     flat = classic.replace(platform_joints=np.zeros((6, 3)))
     assert condition_number(flat, np.zeros(6)) > 1e12
+
+
+def test_pivot_pose_conversion(classic):
+    from hexview.kinematics import pivot_pose_from_pose, pose_from_pivot_pose
+
+    pivot = np.array([10.0, -5.0, 60.0])  # a tool point 60 mm above the platform plane
+    rng = np.random.default_rng(11)
+    tool_poses = rng.uniform(-1, 1, (50, 6)) * [10, 10, 5, 5, 5, 10]
+    poses = pose_from_pivot_pose(tool_poses, pivot)
+    np.testing.assert_allclose(pivot_pose_from_pose(poses, pivot), tool_poses, atol=1e-12)
+    # the tool point moves by exactly (x, y, z), whatever the rotation
+    for q, tq in zip(poses, tool_poses, strict=True):
+        r = rotation_from_angles(q[3:])
+        tool_at = q[:3] + np.array([0, 0, classic.home_z]) + r @ pivot
+        np.testing.assert_allclose(tool_at - (np.array([0, 0, classic.home_z]) + pivot),
+                                   tq[:3], atol=1e-12)
+    # a pure rotation about the pivot keeps the pivot fixed but moves the platform origin
+    spin = pose_from_pivot_pose(np.array([0, 0, 0, 0, 0, 30.0]), pivot)
+    assert np.linalg.norm(spin[:3]) > 1.0

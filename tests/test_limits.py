@@ -79,3 +79,22 @@ def test_limits_from_another_start_pose(classic):
     assert lims["x"].min == pytest.approx(home["x"].min, abs=1e-6)
     with pytest.raises(ValueError, match="infeasible"):
         axis_limits(classic, origin=np.array([0, 0, 100.0, 0, 0, 0]))
+
+
+def test_limits_about_another_pivot(classic):
+    from hexview.kinematics import pose_from_pivot_pose
+
+    same = axis_limits(classic, pivot=np.zeros(3))
+    home = axis_limits(classic)
+    for name in AXES:
+        assert same[name].max == pytest.approx(home[name].max, abs=1e-9)
+    pivot = np.array([0.0, 0.0, -150.0])
+    lims = axis_limits(classic, pivot=pivot)
+    # translations do not depend on the pivot; rotations do
+    assert lims["x"].max == pytest.approx(home["x"].max, abs=1e-6)
+    assert abs(lims["rx"].max - home["rx"].max) > 0.5
+    for a, name in enumerate(AXES[3:], start=3):
+        inside, outside = np.zeros(6), np.zeros(6)
+        inside[a], outside[a] = lims[name].max, lims[name].max + 1e-4
+        assert feasible(classic, pose_from_pivot_pose(inside, pivot))
+        assert not feasible(classic, pose_from_pivot_pose(outside, pivot))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from hexview._commands.common import add_geometry_options, geometry_from_args, print_json
+from hexview.cli import UserError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,6 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_geometry_options(p)
     p.add_argument("--json", action="store_true", help="print JSON: {axis: {min, max, ...}}")
     p.add_argument("--paper", action="store_true", help="the paper's bracket and 8 halvings")
+    p.add_argument("--pivot", metavar="X,Y,Z", help="rotate about this point (platform frame, "
+                   "mm from the default pivot), like a controller's settable pivot")
     p.set_defaults(func=run)
 
 
@@ -25,7 +28,18 @@ def run(args: argparse.Namespace) -> int:
     from hexview.limits import PAPER_SETTINGS, axis_limits, format_like_paper, limits_to_json
 
     geom = geometry_from_args(args)
-    limits = axis_limits(geom, **(PAPER_SETTINGS if args.paper else {}))
+    pivot = None
+    if args.pivot:
+        try:
+            pivot = [float(v) for v in args.pivot.split(",")]
+        except ValueError:
+            pivot = []
+        if len(pivot) != 3:
+            raise UserError(f"--pivot needs X,Y,Z in mm, got {args.pivot!r}")
+    try:
+        limits = axis_limits(geom, pivot=pivot, **(PAPER_SETTINGS if args.paper else {}))
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     if args.json:
         print_json(limits_to_json(limits))
         return 0
