@@ -2,6 +2,11 @@
 
 Run:  .venv/bin/python benchmarks/bench_workspace.py [--geometry FILE] [--step 0.5] [--repeat 7]
                                                     [--paper-repeat 3] [--skip-slow]
+      .venv/bin/python benchmarks/bench_workspace.py --geometries [FILE ...]
+
+``--geometries`` runs only the per-geometry comparison (one table row per geometry, default:
+every TOML in ``benchmarks/geometries/``: +z axes, constant tilted axes, joint-mount tilts of
+6° and 20° towards each leg's home direction, base axes splayed 45° with θ = 50°).
 
 Every time is a median over repeats *in this run* (wall clock, ``time.perf_counter``) with the
 median CPU time of the process (``time.process_time``) beside it; ratios compare methods timed
@@ -64,8 +69,66 @@ def _cli_json(path: str | None, step: float) -> dict:
     return json.loads(buf.getvalue())
 
 
+GEOMETRIES = Path(__file__).with_name("geometries")
+
+
+def _monte_carlo(geom: Geometry, n: int, seed: int = 0) -> tuple[float, float]:
+    """Monte Carlo volume of the home-orientation workspace in its bounding box, and 1σ."""
+    box = ws.bounding_box(geom)
+    rng = np.random.default_rng(seed)
+    frac, done = 0.0, 0
+    while done < n:  # in chunks, to bound memory
+        k = min(1_000_000, n - done)
+        p = rng.uniform(box[:, 0], box[:, 1], (k, 3))
+        frac += float(feasible(geom, np.c_[p, np.zeros((k, 3))]).sum())
+        done += k
+    frac /= n
+    vbox = float(np.prod(box[:, 1] - box[:, 0]))
+    return frac * vbox, float(np.sqrt(frac * (1 - frac) / n)) * vbox
+
+
+def compare_geometries(paths: list[str], step: float, repeat: int, paper_repeat: int,
+                       n_mc: int = 4_000_000) -> None:
+    """One row per geometry file: the paper loop (axis-limit bounds, as in the paper, and the
+    bounding box) against the exact method's volume-plus-points path, its full output and the
+    CLI's own ``seconds``, all timed in this run (medians; wall and CPU), and every volume
+    against a dense Monte Carlo estimate."""
+    print(f"step {step} mm; times: median wall s (median CPU s); paper loop median of "
+          f"{paper_repeat}, exact rows median of {repeat}; MC {n_mc:,} points")
+    head = (f"{'geometry':22s} {'paper axis':>16s} {'paper box':>16s} {'exact vol+pts':>16s} "
+            f"{'exact full':>16s} {'CLI --json':>8s} {'full/axis':>9s} {'full/box':>8s} "
+            f"{'CLI/axis':>8s} {'vol+pts/axis':>12s}  {'exact vs MC':>11s} {'MC 1σ':>6s} "
+            f"{'paper axis vs MC':>16s} {'paper box vs MC':>15s} {'bound':>7s}")
+    print(head)
+    for path in paths:
+        geom = load_geometry(path)
+        ws.translational_workspace(geom, step=4.0, max_points=10)  # warm up
+        _cli_json(path, 4.0)
+        ta, ca, pa = _median(lambda g=geom: ws.paper_grid_workspace(g, step=step), paper_repeat)
+        tb, cb, pb = _median(lambda g=geom: ws.paper_grid_workspace(g, step=step, bounds="box"),
+                             1)
+        tv, cv, _ = _median(lambda g=geom: ws.translational_workspace(
+            g, step=step, max_points=3000, error_bound=False, exact_extents=False), repeat)
+        tf, cf, full = _median(lambda g=geom: ws.translational_workspace(
+            g, step=step, max_points=3000), repeat)
+        t_cli = statistics.median(_cli_json(path, step)["seconds"] for _ in range(repeat))
+        mc, se = _monte_carlo(geom, n_mc)
+        v = full.volume_mm3
+
+        def pct(x: float, mc: float = mc) -> str:
+            return f"{100 * (x - mc) / mc:+.3f} %"
+
+        print(f"{Path(path).stem:22s} {ta:7.3f} ({ca:6.3f}) {tb:7.3f} ({cb:6.3f}) "
+              f"{tv:7.4f} ({cv:6.4f}) {tf:7.4f} ({cf:6.4f}) {t_cli:8.4f} {ta / tf:8.0f}x "
+              f"{tb / tf:7.0f}x {ta / t_cli:7.0f}x {ta / tv:11.0f}x  {pct(v):>11s} "
+              f"{100 * se / mc:5.3f}% {pct(pa.volume_mm3):>16s} {pct(pb.volume_mm3):>15s} "
+              f"±{100 * full.volume_error_mm3 / v:4.2f}%", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--geometries", nargs="*", metavar="FILE",
+                    help="per-geometry comparison only (default files: benchmarks/geometries/)")
     ap.add_argument("--geometry")
     ap.add_argument("--step", type=float, default=0.5)
     ap.add_argument("--repeat", type=int, default=7)
@@ -73,6 +136,10 @@ def main() -> None:
     ap.add_argument("--skip-slow", action="store_true",
                     help="skip the compiled-batch grid and the boundary mesh")
     args = ap.parse_args()
+    if args.geometries is not None:
+        paths = args.geometries or sorted(str(p) for p in GEOMETRIES.glob("*.toml"))
+        compare_geometries(paths, args.step, args.repeat, args.paper_repeat)
+        return
     geom = _geometry(args.geometry)
     step, rep = args.step, args.repeat
     print(f"geometry: {geom!r}, step {step} mm")

@@ -11,13 +11,14 @@ mm; orientation ``(rx, ry, rz)`` in degrees, DESIGN.md §1):
     one or two cones (see :mod:`hexview._workspace.lines`), so the feasible z of a vertical line
     is a union of intervals in closed form. The volume integrates the exact interval lengths
     over the (x, y) cells (midpoint rule); rigorous inner/outer bounds (the z that are feasible
-    for every / some point of each cell) give ``volume_error_mm3``. When every mount axis is
-    within ``min(θ, 90° − θ)`` of +z (the default: all +z) each leg's column set is one interval
-    in closed form, and the exact set, the inner and the outer set of a column come from one
-    fused compiled pass (:func:`hexview._workspace.lines.column_sets`); other geometries use
-    the general line kernel. The x/y extents (exact along lines Δ apart) use a rigorous
-    branch and bound over blocks of lines; ``error_bound`` / ``exact_extents`` switch the
-    extras off.
+    for every / some point of each cell) give ``volume_error_mm3``. For 0 < θ < 90° each
+    leg's column set is one interval in closed form (or two, when the inner sphere splits it),
+    for mount axes +z or tilted alike, and the exact set, the inner and the outer set of a
+    column come from one fused compiled pass (:func:`hexview._workspace.lines.column_sets`);
+    θ ≥ 90° and axes along a cone generator use the general line kernel. The x/y extents
+    (exact along lines Δ apart, on the same closed-form kernels) use a rigorous best-first
+    branch and bound over a quadtree of line blocks; ``error_bound`` / ``exact_extents``
+    switch the extras off.
 """
 
 from __future__ import annotations
@@ -188,84 +189,124 @@ def _grid_points_in_sets(cols, lo, hi, n, step) -> np.ndarray:
     return np.concatenate(pieces) if pieces else np.zeros((0, 3))
 
 
+def _grid_columns(lo, hi, n, step) -> np.ndarray:
+    """(M,) bool: the column's set holds a multiple of ``step`` (safely inside, by 1e-9)."""
+    valid = np.arange(lo.shape[1])[None, :] < n[:, None]
+    cnt = np.floor(hi / step - 1e-9) - np.ceil(lo / step + 1e-9) + 1
+    return (valid & (cnt > 0)).any(axis=1)
+
+
 def _count_grid_points(lo, hi, n, step) -> int:
     valid = np.arange(lo.shape[1])[None, :] < n[:, None]
     cnt = np.floor(hi / step + 1e-9) - np.ceil(lo / step - 1e-9) + 1
     return int(np.where(valid, np.maximum(cnt, 0), 0).sum())
 
 
-def _extent_along(sets: LegSets, box: np.ndarray, axis: int, step: float,
-                  block: int = 8) -> tuple[float, float]:
+def _extent_along(sets: LegSets, box: np.ndarray, axis: int, step: float, block: int = 8,
+                  seed: tuple[float, float] | None = None) -> tuple[float, float]:
     """min/max of coordinate ``axis`` over the workspace, exact along lines spaced ``step``.
 
     The lines are those parallel to ``axis`` through the cell centres (spacing ``step``) of the
-    other two axes. Branch and bound gives the same result as solving every line: the lines are
-    grouped in ``block × block`` blocks, one OUTER line per block (tube radius = its distance to
-    the farthest line of the block) bounds every line of the block, and only the blocks whose
-    bound can still beat the best exact value found so far are solved line by line.
+    other two axes. A best-first branch and bound over a quadtree of line blocks gives the same
+    result as solving every line: the OUTER set of a block's centre line, with a tube radius
+    that reaches every line of the block, bounds all of them. The ``block × block`` root blocks
+    are bounded in one pass; a block whose bound still beats the best exact value found so far
+    is split in four (their bounds in one pass per level, with the largest tube radius of the
+    level), down to blocks of at most 2 × 2 lines, which are solved line by line. The root
+    blocks with the best bounds are solved first, four at a time until a line is feasible, so
+    that a good exact value prunes the rest early.
+
+    ``seed`` (lo, hi), optional: values that some of the lines are known to reach (a feasible
+    point on one of them), e.g. from the map's columns. Blocks are then pruned against them
+    (less 1e-9 mm for rounding) from the start, without solving any root block first; the
+    result still comes from solved lines only.
     """
     others = [a for a in range(3) if a != axis]
     u = _cell_centres(box[others[0], 0], box[others[0], 1], step)
     v = _cell_centres(box[others[1], 0], box[others[1], 1], step)
     e = np.zeros(3)
     e[axis] = 1.0
-    # blocks of lines: index ranges, centres and tube radii
-    bu = [u[i:i + block] for i in range(0, len(u), block)]
-    bv = [v[j:j + block] for j in range(0, len(v), block)]
-    ctr, rad, members = [], [], []
-    for uu in bu:
-        for vv in bv:
-            cu, cv = 0.5 * (uu[0] + uu[-1]), 0.5 * (vv[0] + vv[-1])
-            ctr.append((cu, cv))
-            rad.append(math.hypot(uu[-1] - cu, vv[-1] - cv) * (1 + 1e-12) + 1e-12)
-            members.append((uu, vv))
 
-    def origins(pairs: np.ndarray) -> np.ndarray:
-        o = np.zeros((len(pairs), 3))
-        o[:, others[0]], o[:, others[1]] = pairs[:, 0], pairs[:, 1]
+    def origins(cu: np.ndarray, cv: np.ndarray) -> np.ndarray:
+        o = np.zeros((len(cu), 3))
+        o[:, others[0]], o[:, others[1]] = cu, cv
         return o
 
-    ctr_o = origins(np.asarray(ctr))
-    rad = np.asarray(rad)
-    # OUTER sets per block (tube radii differ only at the box edge: group by radius)
-    ub = np.full(len(ctr), -np.inf)
-    lb = np.full(len(ctr), np.inf)
-    for r in np.unique(rad):
-        sel = np.flatnonzero(rad == r)
-        lo, hi, n = line_sets(sets, ctr_o[sel], direction=e, pad=float(r), mode=OUTER)
+    def ends(lo, hi, n) -> tuple[np.ndarray, np.ndarray]:
+        """Lowest and highest t of each line's set (+inf / −inf when empty)."""
         hit = n > 0
         top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
-        ub[sel[hit]] = top[hit]
-        lb[sel[hit]] = lo[hit, 0]
-    if not np.isfinite(ub).any():
-        return (math.nan, math.nan)
+        return np.where(hit, lo[:, 0], np.inf), np.where(hit, top, -np.inf)
 
-    def solve(blocks: np.ndarray) -> tuple[float, float]:
-        pairs = np.concatenate([np.stack(np.meshgrid(*members[b], indexing="ij"), -1)
-                                .reshape(-1, 2) for b in blocks])
-        lo, hi, n = line_sets(sets, origins(pairs), direction=e)
-        hit = n > 0
-        if not hit.any():
-            return (math.inf, -math.inf)
-        top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
-        return float(lo[hit, 0].min()), float(top[hit].max())
+    def bounds(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """OUTER lower and upper ends of the blocks ``nodes``, (K, 4) index ranges
+        [i0, i1) × [j0, j1) of u and v."""
+        cu = 0.5 * (u[nodes[:, 0]] + u[nodes[:, 1] - 1])
+        cv = 0.5 * (v[nodes[:, 2]] + v[nodes[:, 3] - 1])
+        # one tube radius for the batch, the largest (smaller blocks sit at the box edge)
+        rad = float(np.hypot(u[nodes[:, 1] - 1] - cu, v[nodes[:, 3] - 1] - cv).max())
+        return ends(*line_sets(sets, origins(cu, cv), direction=e,
+                               pad=rad * (1 + 1e-12) + 1e-12, mode=OUTER))
 
-    best_lo, best_hi = math.inf, -math.inf
-    done = np.zeros(len(ctr), dtype=bool)
-    for bound, sign in ((ub, 1.0), (lb, -1.0)):
-        while True:
-            # blocks not yet solved whose bound beats the best value so far
-            best = best_hi if sign > 0 else -best_lo
-            cand = np.flatnonzero(~done & np.isfinite(bound) & (sign * bound > best))
-            if len(cand) == 0:
-                break
-            cand = cand[np.argsort(-sign * bound[cand])][:4]
-            done[cand] = True
-            a, b = solve(cand)
-            best_lo, best_hi = min(best_lo, a), max(best_hi, b)
-    if not best_hi >= best_lo:
+    def solve(nodes: np.ndarray, w: int = 2) -> tuple[float, float]:
+        """Exact lowest and highest t over every line of the blocks (at most w × w lines)."""
+        du, dv = (g.ravel() for g in np.meshgrid(np.arange(w), np.arange(w), indexing="ij"))
+        iu = (nodes[:, :1] + du).ravel()
+        iv = (nodes[:, 2:3] + dv).ravel()
+        ok = (iu < np.repeat(nodes[:, 1], w * w)) & (iv < np.repeat(nodes[:, 3], w * w))
+        lo, hi = ends(*line_sets(sets, origins(u[iu[ok]], v[iv[ok]]), direction=e))
+        return float(lo.min()), float(hi.max())
+
+    def split(nodes: np.ndarray) -> np.ndarray:
+        """The (up to) four quadrants of each block; empty ones dropped."""
+        a, b, c, d = nodes.T
+        mi, mj = (a + b + 1) // 2, (c + d + 1) // 2
+        kids = np.stack([np.stack([a, mi, c, mj], 1), np.stack([a, mi, mj, d], 1),
+                         np.stack([mi, b, c, mj], 1), np.stack([mi, b, mj, d], 1)], 1)
+        kids = kids.reshape(-1, 4)
+        return kids[(kids[:, 1] > kids[:, 0]) & (kids[:, 3] > kids[:, 2])]
+
+    iu0 = np.arange(0, len(u), block)
+    iv0 = np.arange(0, len(v), block)
+    gi, gj = np.meshgrid(iu0, iv0, indexing="ij")
+    gi, gj = gi.ravel(), gj.ravel()
+    roots = np.stack([gi, np.minimum(gi + block, len(u)), gj, np.minimum(gj + block, len(v))],
+                     axis=1)
+    root_lb, root_ub = bounds(roots)
+    result = []
+    for sign in (-1.0, 1.0):  # min, then max, as max of sign·t
+        best = -np.inf
+        nodes, bnd = roots, sign * (root_lb if sign < 0 else root_ub)
+        floor = -np.inf if seed is None else sign * seed[sign > 0] - 1e-9
+        keep = bnd > max(best, floor)
+        nodes, bnd = nodes[keep], bnd[keep]
+        seeds = np.argsort(-bnd) if seed is None else np.zeros(0, dtype=np.int64)
+        while best == -np.inf and len(seeds):  # seed: solve the most promising root blocks
+            lo_t, hi_t = solve(nodes[seeds[:4]], block)
+            best = max(best, sign * (lo_t if sign < 0 else hi_t))
+            seeds = seeds[4:]
+        keep = bnd > best
+        nodes, bnd = nodes[keep], bnd[keep]
+        while len(nodes):
+            work, rest, rest_b = nodes, nodes[:0], bnd[:0]
+            leaf = (work[:, 1] - work[:, 0] <= 2) & (work[:, 3] - work[:, 2] <= 2)
+            if leaf.any():
+                lo_t, hi_t = solve(work[leaf])
+                best = max(best, sign * (lo_t if sign < 0 else hi_t))
+            kids = split(work[~leaf])
+            if len(kids):
+                klb, kub = bounds(kids)
+                kb = sign * (klb if sign < 0 else kub)
+                nodes, bnd = np.concatenate([rest, kids]), np.concatenate([rest_b, kb])
+            else:
+                nodes, bnd = rest, rest_b
+            keep = bnd > max(best, floor)
+            nodes, bnd = nodes[keep], bnd[keep]
+        result.append(sign * best)
+    best_lo, best_hi = result
+    if not (np.isfinite(best_lo) and np.isfinite(best_hi) and best_hi >= best_lo):
         return (math.nan, math.nan)
-    return (best_lo, best_hi)
+    return (float(best_lo), float(best_hi))
 
 
 def _exact_map(geom, orientation, step, max_points, seed, error_bound, extents) -> WorkspaceMap:
@@ -287,7 +328,12 @@ def _exact_map(geom, orientation, step, max_points, seed, error_bound, extents) 
     z_ext = ((float(lo[hit, 0].min()), float(top[hit].max())) if hit.any()
              else (math.nan, math.nan))
     if extents:
-        extent = {a: _extent_along(sets, box, i, step) for i, a in enumerate(_AXES3[:2])}
+        # seeds: the outermost columns holding a grid z (a multiple of Δ, the z of an extent
+        # line) in their set — the lines through those points reach at least that far
+        ok = _grid_columns(lo, hi, n, step)
+        extent = {a: _extent_along(sets, box, i, step, seed=(
+            (float(cols[ok, i].min()), float(cols[ok, i].max())) if ok.any() else None))
+            for i, a in enumerate(_AXES3[:2])}
     else:  # the cell edges of the outermost non-empty columns: about a cell from exact
         extent = {a: ((float(cols[hit, i].min() - step / 2), float(cols[hit, i].max() + step / 2))
                       if hit.any() else (math.nan, math.nan)) for i, a in enumerate(_AXES3[:2])}
@@ -296,7 +342,13 @@ def _exact_map(geom, orientation, step, max_points, seed, error_bound, extents) 
     if max_points is None or n_grid <= max_points:
         points = _grid_points_in_sets(cols, lo, hi, n, step)
     else:
-        points = sample_uniform(geom, orientation, max_points, seed=seed)
+        # exactly uniform points (as sample_uniform): from the map's own cells when their
+        # OUTER lengths (which bound h) are at hand, else on sample_uniform's coarse grid
+        rng = np.random.default_rng(seed)
+        if error_bound:
+            points = _sample_cells(sets, cols, step, cs.length_outer, volume, max_points, rng)
+        else:
+            points = _sample_grid(sets, box, max_points, rng)[0]
     if error_bound:
         v_in = float(cs.length_inner.sum() * area)
         v_out = float(cs.length_outer.sum() * area)
@@ -517,27 +569,44 @@ def sample_uniform(
     box = bounding_box(geom, orientation)
     if box is None or n <= 0:
         return (np.zeros((0, 3)), 0.0) if return_volume else np.zeros((0, 3))
+    pts, volume = _sample_grid(sets, box, n, rng, cells)
+    return (pts, volume) if return_volume else pts
+
+
+def _sample_grid(sets: LegSets, box: np.ndarray, n: int, rng: np.random.Generator,
+                 cells: int = 96) -> tuple[np.ndarray, float]:
+    """:func:`sample_uniform` on a ``cells × cells`` grid over ``box``; (points, volume)."""
     d = max(box[0, 1] - box[0, 0], box[1, 1] - box[1, 0]) / cells
     x = _cell_centres(box[0, 0], box[0, 1], d)
     y = _cell_centres(box[1, 0], box[1, 1], d)
     cols = _columns(x, y)
     h_cell = _lengths(*line_sets(sets, cols, pad=d / math.sqrt(2.0), mode=OUTER))
     volume = float(_lengths(*line_sets(sets, cols)).sum() * d * d)
-    weight = h_cell / h_cell.sum()
-    accept = max(volume / (h_cell.sum() * d * d), 0.05)  # expected acceptance rate
+    return _sample_cells(sets, cols, d, h_cell, volume, n, rng), volume
+
+
+def _sample_cells(sets: LegSets, cols: np.ndarray, d: float, h_cell: np.ndarray, volume: float,
+                  n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` exactly uniform points (:func:`sample_uniform`) from the d × d cells centred at
+    ``cols`` with rigorous column-length bounds ``h_cell`` (OUTER sets of radius d/√2);
+    ``volume`` (mm³) only sets the batch size."""
+    if not h_cell.sum() > 0:
+        return np.zeros((0, 3))
+    cum = np.cumsum(h_cell)
+    accept = max(volume / (cum[-1] * d * d), 0.05)  # expected acceptance rate
     out, have = [], 0
     while have < n:
         m = int((n - have) * 1.1 / accept) + 64
-        cell = np.repeat(np.arange(len(cols)), rng.multinomial(m, weight))
-        m = len(cell)
+        # cells drawn with probability ∝ h_cell, sorted by cell
+        cell = np.searchsorted(cum, np.sort(rng.uniform(0.0, cum[-1], m)), side="right")
+        cell = np.minimum(cell, len(cols) - 1)
         xy = cols[cell, :2] + rng.uniform(-d / 2, d / 2, size=(m, 2))
         pts = sample_columns(sets, xy, h_cell[cell], rng.uniform(size=m), rng.uniform(size=m))
         if len(pts) > n - have:  # candidates come sorted by cell: keep a random subset
             pts = pts[np.sort(rng.choice(len(pts), n - have, replace=False))]
         out.append(pts)
         have += len(pts)
-    pts = np.concatenate(out)[:n]
-    return (pts, volume) if return_volume else pts
+    return np.concatenate(out)[:n]
 
 
 def sample_columns_stratified(

@@ -43,6 +43,22 @@ def splayed(geom):
     return geom.replace(base_axes=axes, max_inclination=50.0)
 
 
+@pytest.fixture(scope="module")
+def mount_tilt(geom):
+    """Each joint's mount axis (base and moving platform) tilted 10° from +z towards its leg's
+    home direction, θ = 15°: tilted cones that are active (the volume is a third of θ = 89°'s)."""
+    return _mount_tilt(geom, 10.0, 15.0)
+
+
+def _mount_tilt(geom, tilt_deg, theta_deg):
+    leg = np.array([0.0, 0.0, geom.home_z]) + geom.platform_joints - geom.base_joints
+    h = leg * [1.0, 1.0, 0.0]
+    h /= np.linalg.norm(h, axis=1)[:, None]
+    t = np.radians(tilt_deg)
+    axes = np.cos(t) * np.array([0.0, 0.0, 1.0]) + np.sin(t) * h
+    return geom.replace(base_axes=axes, platform_axes=axes, max_inclination=theta_deg)
+
+
 def _inside(t, lo, hi, n):
     hit = np.zeros((len(lo), len(t)), dtype=bool)
     for k in range(lo.shape[1]):
@@ -50,8 +66,8 @@ def _inside(t, lo, hi, n):
     return hit
 
 
-@pytest.mark.parametrize("which", ["geom", "tilted"])
-@pytest.mark.parametrize("direction", [(0, 0, 1), (1, 0, 0), (0.3, 0.4, 0.866)])
+@pytest.mark.parametrize("which", ["geom", "tilted", "splayed", "mount_tilt"])
+@pytest.mark.parametrize("direction", [(0, 0, 1), (1, 0, 0), (0, 1, 0), (0.3, 0.4, 0.866)])
 def test_line_sets_match_pointwise_feasibility(request, which, direction):
     g = request.getfixturevalue(which)
     ori = (2.0, 1.0, 5.0) if which == "geom" else (0.5, 0.0, 1.0)
@@ -256,7 +272,7 @@ def _lengths(lo, hi, n):
     return ws._lengths(lo, hi, n)
 
 
-@pytest.mark.parametrize("which", ["geom", "tilted", "splayed", "far"])
+@pytest.mark.parametrize("which", ["geom", "tilted", "splayed", "far", "mount_tilt"])
 @pytest.mark.parametrize("mode", [EXACT, INNER, OUTER])
 def test_vertical_fast_path_matches_general_kernel(request, geom, which, mode):
     if which == "far":  # all base axes 62° from +z towards +y: +z outside the cones
@@ -266,6 +282,8 @@ def test_vertical_fast_path_matches_general_kernel(request, geom, which, mode):
     else:
         g = request.getfixturevalue(which)
     ori = (2.0, -1.0, 7.0) if which in ("geom", "tilted") else (1.0, 0.0, 2.0)
+    if which == "mount_tilt":
+        ori = (0.5, 0.0, 1.0)
     sets = leg_sets(g, ori)
     assert sets.vertical == (which == "geom")
     assert sets.vertical_cosines(0.7, mode) is not None  # tilted axes: the quadratic path
@@ -302,7 +320,7 @@ def test_vertical_fast_path_declines_outside_its_conditions(geom):
     assert cs.lo.shape[1] > 1
 
 
-@pytest.mark.parametrize("which", ["geom", "tilted", "splayed"])
+@pytest.mark.parametrize("which", ["geom", "tilted", "splayed", "mount_tilt"])
 def test_fused_column_sets_match_line_sets(request, which):
     g = request.getfixturevalue(which)
     sets = leg_sets(g, (1.0, 0.5, -4.0))
@@ -321,7 +339,7 @@ def test_fused_column_sets_match_line_sets(request, which):
     assert plain.length_inner is None and np.array_equal(plain.length, cs.length)
 
 
-@pytest.mark.parametrize("which", ["geom", "tilted"])
+@pytest.mark.parametrize("which", ["geom", "tilted", "splayed", "mount_tilt"])
 def test_extent_branch_and_bound_equals_every_line(request, which):
     g = request.getfixturevalue(which)
     ori = (1.0, -2.0, 8.0) if which == "geom" else (0.5, 0.0, 1.0)
@@ -436,3 +454,96 @@ def test_tilt_colours_are_exact_at_the_samples(geom):
     exact = ws.max_tilt(geom, cloud.points[vs.index])
     np.testing.assert_array_equal(cloud.values[vs.index], exact)
     assert np.isfinite(cloud.values).all() and (cloud.values >= 0).all()
+
+
+@pytest.mark.parametrize("which", ["geom", "tilted", "splayed", "far", "mount_tilt"])
+@pytest.mark.parametrize("axis", [0, 1])
+@pytest.mark.parametrize("mode", [EXACT, INNER, OUTER])
+def test_axis_line_fast_path_matches_general_kernel(request, geom, which, axis, mode):
+    """x / y lines (the extent lines) on the closed-form piecewise kernel."""
+    if which == "far":
+        g = geom.replace(base_axes=np.tile([0.0, np.sin(np.radians(62)),
+                                            np.cos(np.radians(62))], (6, 1)),
+                         max_inclination=70.0)
+    else:
+        g = request.getfixturevalue(which)
+    ori = (1.0, -0.5, 3.0)
+    sets = leg_sets(g, ori)
+    assert sets.fast_params(0.7, mode, axis) is not None
+    rng = np.random.default_rng(11)
+    box = ws.bounding_box(g, ori)
+    origins = rng.uniform(box[:, 0], box[:, 1], (4000, 3))  # lines through the box
+    e = np.eye(3)[axis]
+    lo, hi, n = line_sets(sets, origins, direction=e, pad=0.7, mode=mode)
+    glo, ghi, gn = line_sets(sets, origins, direction=e, pad=0.7, mode=mode, fast=False)
+    assert (n > 0).sum() > 100
+    assert np.array_equal(n, gn)
+    valid = np.arange(lo.shape[1])[None, :] < n[:, None]
+    np.testing.assert_allclose(lo[valid], glo[valid], atol=1e-9)
+    np.testing.assert_allclose(hi[valid], ghi[valid], atol=1e-9)
+
+
+@pytest.mark.parametrize("which", ["splayed", "mount_tilt"])
+def test_tilted_axes_volume_matches_monte_carlo(request, which):
+    """Home orientation, Δ = 0.5 (the CLI default case): within 1 % of Monte Carlo, the bound
+    holds, and the capped points (from the map's own cells) are feasible."""
+    g = request.getfixturevalue(which)
+    m = ws.translational_workspace(g, step=0.5, max_points=3000)
+    box = ws.bounding_box(g)
+    rng = np.random.default_rng(12)
+    n = 1_000_000
+    p = rng.uniform(box[:, 0], box[:, 1], (n, 3))
+    frac = feasible(g, np.c_[p, np.zeros((n, 3))]).mean()
+    v_box = np.prod(box[:, 1] - box[:, 0])
+    mc, se = frac * v_box, np.sqrt(frac * (1 - frac) / n) * v_box
+    assert abs(m.volume_mm3 - mc) < max(4 * se, 0.01 * mc)
+    lo, hi = m.volume_bounds_mm3
+    assert lo <= m.volume_mm3 <= hi
+    assert lo <= mc + 4 * se and mc - 4 * se <= hi
+    assert len(m.points) == 3000 and m.n_grid_points > 3000
+    assert feasible(g, np.c_[m.points, np.zeros((3000, 3))]).all()
+    # the capped points are uniform: their z < 0 fraction matches the columns'
+    frac_below = (m.points[:, 2] < 0).mean()
+    ref = ws.sample_uniform(g, n=20_000, seed=3)
+    assert abs(frac_below - (ref[:, 2] < 0).mean()) < 0.04
+
+
+def test_benchmark_geometries_load():
+    """The benchmark's geometry files: valid, and the joint-mount tilts are what they say."""
+    from pathlib import Path
+
+    from hexview.geometry import load_geometry
+
+    folder = Path(__file__).resolve().parents[1] / "benchmarks" / "geometries"
+    files = sorted(folder.glob("*.toml"))
+    assert len(files) >= 5
+    for f in files:
+        g = load_geometry(f)
+        assert ws.translational_workspace(g, step=4.0, max_points=10).volume_mm3 > 0
+    g = load_geometry(folder / "joint_mount_tilt_10_theta15.toml")
+    leg = np.array([0.0, 0.0, g.home_z]) + g.platform_joints - g.base_joints
+    tilt = np.degrees(np.arccos(g.base_axes[:, 2]))
+    np.testing.assert_allclose(tilt, 10.0, atol=1e-9)
+    np.testing.assert_allclose(g.platform_axes, g.base_axes)
+    # towards the leg's home direction: axis, +z and the leg are coplanar
+    np.testing.assert_allclose(np.cross(g.base_axes, leg)[:, 2], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("which", ["geom", "splayed", "mount_tilt"])
+def test_map_extents_seeded_from_columns_equal_every_line(request, which):
+    """The map seeds the x/y branch and bound from its columns: still exact along every line."""
+    g = request.getfixturevalue(which)
+    ori = (0.5, 0.0, 1.0)
+    m = ws.translational_workspace(g, ori, step=1.0, max_points=10)
+    sets = leg_sets(g, ori)
+    box = ws.bounding_box(g, ori)
+    for axis, name in ((0, "x"), (1, "y")):
+        others = [a for a in range(3) if a != axis]
+        gu, gv = np.meshgrid(ws._cell_centres(*box[others[0]], 1.0),
+                             ws._cell_centres(*box[others[1]], 1.0), indexing="ij")
+        o = np.zeros((gu.size, 3))
+        o[:, others[0]], o[:, others[1]] = gu.ravel(), gv.ravel()
+        lo, hi, n = line_sets(sets, o, direction=np.eye(3)[axis])
+        hit = n > 0
+        top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
+        assert m.extent[name] == pytest.approx((lo[hit, 0].min(), top[hit].max()), abs=1e-12)

@@ -30,6 +30,9 @@ __all__ = ["EXACT", "INNER", "OUTER", "MAX_PIECES", "ColumnSets", "LegSets", "co
 EXACT, INNER, OUTER = 0, 1, 2
 #: Most disjoint intervals a line's feasible set may have (far above what a hexapod produces).
 MAX_PIECES = 8
+#: Coordinate order that puts the line direction (axis 0, 1 or 2) last, keeping the others in
+#: cyclic order, for the closed-form kernels.
+_PERM = ((1, 2, 0), (2, 0, 1), (0, 1, 2))
 
 
 class LegSets:
@@ -73,8 +76,11 @@ class LegSets:
                              and 0.0 < self.theta_deg < 90.0)
         self.cot_theta = (1.0 / math.tan(math.radians(self.theta_deg))
                           if 0.0 < self.theta_deg < 180.0 else 0.0)
+        self._leg_params: dict[int, np.ndarray] = {}
+        self._fast: dict[tuple[float, int, int], tuple[np.ndarray, np.ndarray] | None] = {}
 
-    def vertical_cosines(self, pad: float = 0.0, mode: int = EXACT) -> np.ndarray | None:
+    def vertical_cosines(self, pad: float = 0.0, mode: int = EXACT,
+                         axis: int = 2) -> np.ndarray | None:
         """Per-leg cosine of the (tube-adjusted) cone half-angle for the closed-form vertical-line
         path, or None when that path does not apply.
 
@@ -82,7 +88,9 @@ class LegSets:
         lies in (0°, 90°) for every leg — each cone is then convex, so a line meets it in one
         interval — and no tilted cone axis is within 1e-6 (in cos²) of the cone surface
         direction (a degenerate quadratic). Lines whose shell and cone sets still leave two
-        pieces are flagged by the kernel and solved by the general kernel.
+        pieces are solved by the closed-form piecewise kernel. ``axis`` (0, 1, 2) gives the
+        same for lines along +x, +y (the x/y extent lines) or +z; "tilted" then means not
+        along the line.
         """
         theta = self.theta_deg
         if not 0.0 < theta < 90.0:
@@ -90,8 +98,8 @@ class LegSets:
         dl = np.degrees(np.arcsin(np.minimum(1.0, pad / self.lmin))) if mode != EXACT \
             else np.zeros(6)
         th = theta - dl if mode == INNER else theta + dl
-        az = self.cone_axes[:, : self.n_cones, 2]
-        general = az < 1.0 - 1e-12
+        az = self.cone_axes[:, : self.n_cones, axis]
+        general = np.abs(az) < 1.0 - 1e-12
         if general.any():
             if not ((th > 0.0) & (th < 90.0)).all():
                 return None
@@ -99,6 +107,30 @@ class LegSets:
             if (general & (np.abs(az * az - c2) < 1e-6)).any():
                 return None
         return np.ascontiguousarray(np.cos(np.radians(np.clip(th, 0.0, 90.0))))
+
+    @property
+    def leg_params(self) -> np.ndarray:
+        """(6, 5) rows ``c_x, c_y, c_z, Lmin², Lmax²`` for the tilted-cone column kernel."""
+        return self.leg_params_along(2)
+
+    def leg_params_along(self, axis: int) -> np.ndarray:
+        """:attr:`leg_params` with the coordinates permuted so that ``axis`` comes last (the
+        line direction of the closed-form kernels)."""
+        if axis not in self._leg_params:
+            perm = _PERM[axis]
+            self._leg_params[axis] = np.ascontiguousarray(
+                np.c_[self.centres[:, perm], self.lmin ** 2, self.lmax ** 2])
+        return self._leg_params[axis]
+
+    def fast_params(self, pad: float = 0.0, mode: int = EXACT,
+                    axis: int = 2) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(cos θ' per leg, cone rows)`` for the closed-form kernels on lines along ``axis``,
+        or None where they do not apply (:meth:`vertical_cosines`); cached per arguments."""
+        key = (float(pad) if mode != EXACT else 0.0, int(mode), int(axis))
+        if key not in self._fast:
+            cth = self.vertical_cosines(pad, mode, axis)
+            self._fast[key] = None if cth is None else (cth, _cone_params(self, cth, axis))
+        return self._fast[key]
 
     @property
     def legs_vertical(self) -> np.ndarray:
@@ -284,110 +316,215 @@ def _line_sets_kernel(origins, e, centres, lmin, lmax, cone_axes, n_cones, theta
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _cone_interval(p, az, r2, cc, iqa):  # pragma: no cover - compiled
-    """Interval of ``u`` where ``p + u·a_z ≥ cc·√(ρ² + u²)`` (a convex cone, cc = cos θ' > 0):
-    roots of ``(a_z² − cc²)u² + 2p·a_z·u + p² − cc²ρ² = 0`` (discriminant/4
-    ``cc²(p² + (a_z² − cc²)ρ²)``; ``iqa = 1/(a_z² − cc²)``), each in its cancellation-free
-    form; the nappe side is the one with ``p + u·a_z ≥ 0``. Returns (lo, hi), empty when
-    hi < lo."""
-    b = p * az
-    x = p * p + (az * az - cc * cc) * r2
-    if x < 0.0:
-        return 1.0, -1.0
-    sd = cc * math.sqrt(x)
-    c0 = p * p - cc * cc * r2
-    if iqa > 0.0:  # ±z inside the cone: a half-line
-        if az > 0.0:  # u >= the larger root
-            if b <= 0.0:
-                return (sd - b) * iqa, np.inf
-            return c0 / (-b - sd), np.inf
-        if b >= 0.0:  # u <= the smaller root
-            return -np.inf, -(b + sd) * iqa
-        return -np.inf, c0 / (sd - b)
-    q = -(b + sd) if b >= 0.0 else -(b - sd)
-    if q == 0.0:
-        return 1.0, -1.0
-    ra = q * iqa
-    rb = c0 / q
-    u1, u2 = min(ra, rb), max(ra, rb)
-    if p + 0.5 * (u1 + u2) * az < 0.0:  # the segment lies on the other nappe
-        return 1.0, -1.0
-    return u1, u2
+def _tilted_set(ox, oy, oz, legp, conep, n_cones, dp):  # pragma: no cover - compiled
+    """Feasible ``(lo, hi, status)`` of t on the line through (ox, oy, oz) along the third
+    coordinate, for cones about any axes, when :meth:`LegSets.vertical_cosines` allows it;
+    status 1: the interval [lo, hi]; 0: empty; −1: some leg's set has two pieces (solve the
+    line with :func:`_pieces_kernel`).
 
+    Per leg, the interval [cl, ch] of ``u`` from the outer sphere and the cones, minus the hole
+    ``|u| < bb`` of the inner sphere.
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _vertical_set(ox, oy, oz, centres, lmin, lmax, axes, n_cones, legs_vertical, cot_t, dp,
-                  cth, iqa):  # pragma: no cover - compiled
-    """Feasible ``(lo, hi, status)`` of t on the vertical line through (ox, oy, oz) when
-    :meth:`LegSets.vertical_cosines` allows it; status 1: the interval [lo, hi]; 0: empty;
-    −1: some leg's set has two pieces (solve the line with the general kernel).
-
-    ``dp = 0``: the line itself; ``dp = +pad``: INNER (every point within ``pad``);
-    ``dp = −pad``: OUTER (some point within ``pad``). With ``u = t + q_z``:
+    ``legp`` (6, 5): ``c_x, c_y, c_z, Lmin², Lmax²`` per leg; ``conep`` (6, 2, 7) per cone (see
+    :func:`_cone_params`): axis ``a``, ``cc = cos θ'``, ``1/k``, ``k = a_z² − cc²`` and a flag
+    for axes ±z. ``dp = 0``: the line itself; ``+pad``: INNER; ``−pad``: OUTER. With
+    ``u = t + q_z`` (the leg vector's component along the line), ``ρ`` the line's distance from
+    the apex and ``p = q_x a_x + q_y a_y``:
 
     * shell: ``u ≤ √(Lmax² − ρ'²)`` and ``|u| ≥ √(Lmin² − ρ'²)`` (when ρ' < Lmin), for
       every/some ρ' in [ρ − pad, ρ + pad]: the worst/best ρ';
-    * cone about +z: ``u ≥ ρ'·cot θ`` (worst/best ρ' again, as the general kernel does), which
-      also rules out the lower half of the shell;
-    * tilted cone, axis a, half-angle θ' (``cth = cos θ'``, tube-adjusted per leg):
-      :func:`_cone_interval`, then intersected with the shell's one or two pieces.
+    * cone: ``p + u·a_z ≥ cc·√(ρ² + u²)``. Squared: ``k·u² + 2p·a_z·u + p² − cc²ρ² ≥ 0``, with
+      discriminant/4 ``cc²(p² + kρ²)``. For θ' < 90° each nappe is convex, so the line meets the
+      cone (the nappe with ``p + u·a_z ≥ 0``) in one interval:
+
+      - ``k > 0`` (±z inside the cone or its opposite; the discriminant is ≥ 0): a half-line,
+        ``u ≥`` the larger root when ``a_z > 0``, ``u ≤`` the smaller one when ``a_z < 0``;
+      - ``k < 0`` (the line's direction outside both nappes): the segment between the roots,
+        or nothing when the discriminant is negative or the segment lies on the opposite
+        nappe (its midpoint has ``p + u·a_z < 0``);
+      - ``k ≈ 0`` (the line parallel to a generator) never reaches this kernel
+        (:meth:`LegSets.vertical_cosines` declines), nor does θ' ≥ 90° (non-convex cones).
+
+      Roots in cancellation-free form (product of roots ``(p² − cc²ρ²)/k``). Axes ±z use
+      ρ' and θ itself instead of the angle tolerance, as the general kernel does; their
+      interval is ``±u ≥ ρ'·cot θ``.
     """
     lo = -np.inf
     hi = np.inf
-    c2t = cot_t * cot_t
+    st = 1
     for i in range(6):
-        qx = ox + centres[i, 0]
-        qy = oy + centres[i, 1]
+        # (the same per-leg code as _pieces_kernel, written out: numba's inlining of a helper
+        # with early exits made this loop about 4x slower)
+        qx = ox + legp[i, 0]
+        qy = oy + legp[i, 1]
         r2 = qx * qx + qy * qy
         if dp == 0.0:
             ra2 = r2
             rb2 = r2
         else:
             rho = math.sqrt(r2)
-            ra = max(0.0, rho + dp)  # for the outer sphere and the vertical cone
+            ra = max(0.0, rho + dp)  # for the outer sphere and the cones along the line
             rb = max(0.0, rho - dp)  # for the inner sphere
             ra2 = ra * ra
             rb2 = rb * rb
-        a2 = lmax[i] * lmax[i] - ra2
+        a2 = legp[i, 4] - ra2
         if not a2 > 0.0:
-            return 0.0, 0.0, 0
-        qz = oz + centres[i, 2]
-        top = math.sqrt(a2)
-        b2 = lmin[i] * lmin[i] - rb2  # hole |u| < b when b2 > 0
-        if legs_vertical[i]:
-            # u >= max(ρ·cot θ, b) with one square root (both sides are >= 0)
-            low = math.sqrt(max(ra2 * c2t, b2))
-            up = top
-        else:
-            cl, ch = -top, top
-            for c in range(n_cones):
-                az = axes[i, c, 2]
-                if az >= 1.0 - 1e-12:
-                    cl = max(cl, math.sqrt(ra2) * cot_t)
-                else:
-                    x0, x1 = _cone_interval(qx * axes[i, c, 0] + qy * axes[i, c, 1], az, r2,
-                                            cth[i], iqa[i, c])
-                    cl, ch = max(cl, x0), min(ch, x1)
-            if not ch > cl:
-                return 0.0, 0.0, 0
-            if b2 > 0.0:
-                bb = math.sqrt(b2)
-                up_ok = ch > bb
-                down_ok = cl < -bb
-                if up_ok and down_ok:
-                    return 0.0, 0.0, -1
-                if up_ok:
-                    cl = max(cl, bb)
-                elif down_ok:
-                    ch = min(ch, -bb)
-                else:
-                    return 0.0, 0.0, 0
-            low, up = cl, ch
-        lo = max(lo, low - qz)
-        hi = min(hi, up - qz)
+            st = 0
+            break
+        ch = math.sqrt(a2)
+        cl = -ch
+        for c in range(n_cones):
+            az = conep[i, c, 2]
+            cc = conep[i, c, 3]
+            ik = conep[i, c, 4]
+            rc2 = ra2 if conep[i, c, 6] > 0.0 else r2
+            p = qx * conep[i, c, 0] + qy * conep[i, c, 1]
+            b = p * az
+            x = p * p + conep[i, c, 5] * rc2
+            if x < 0.0:  # k < 0 only: the line misses the double cone
+                st = 0
+                break
+            sd = cc * math.sqrt(x)
+            c0 = p * p - cc * cc * rc2
+            if ik > 0.0:  # a half-line
+                if az > 0.0:  # u >= the larger root
+                    cl = max(cl, (sd - b) * ik if b <= 0.0 else c0 / (-b - sd))
+                else:  # u <= the smaller root
+                    ch = min(ch, -(b + sd) * ik if b >= 0.0 else c0 / (sd - b))
+            else:  # the segment between the roots, on the nappe side
+                q = -(b + sd) if b >= 0.0 else sd - b
+                if q == 0.0:  # through the apex, the line's direction outside the cone
+                    st = 0
+                    break
+                ra_ = q * ik
+                rb_ = c0 / q
+                u1 = min(ra_, rb_)
+                u2 = max(ra_, rb_)
+                if p + 0.5 * (u1 + u2) * az < 0.0:  # on the opposite nappe
+                    st = 0
+                    break
+                cl = max(cl, u1)
+                ch = min(ch, u2)
+        if st == 0 or not ch > cl:
+            st = 0
+            break
+        b2 = legp[i, 3] - rb2  # hole |u| < bb
+        bb = math.sqrt(b2) if b2 > 0.0 else -1.0
+        qz = oz + legp[i, 2]
+        if bb >= 0.0:
+            if ch > bb:
+                if cl < -bb:
+                    st = -1
+                    break
+                cl = max(cl, bb)
+            elif cl < -bb:
+                ch = min(ch, -bb)
+            else:
+                st = 0
+                break
+        lo = max(lo, cl - qz)
+        hi = min(hi, ch - qz)
         if not hi > lo:
-            return 0.0, 0.0, 0
-    return lo, hi, 1
+            st = 0
+            break
+    return lo, hi, st
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _pieces_kernel(origins, legp, conep, n_cones, dp, out_lo, out_hi,
+                   out_n):  # pragma: no cover - compiled
+    """Feasible sets of t on lines along the third coordinate, in closed form like
+    :func:`_tilted_set` (same per-leg code) but with each leg's set one or two intervals (the
+    hole of the inner sphere may split it) and their intersection kept as a sorted interval
+    list (at most 7 pieces for 6 legs)."""
+    kmax = out_lo.shape[1]
+    cur_lo, cur_hi, tmp_lo, tmp_hi = np.empty(kmax), np.empty(kmax), np.empty(kmax), \
+        np.empty(kmax)
+    al_lo, al_hi = np.empty(2), np.empty(2)
+    for n in range(origins.shape[0]):
+        ox, oy, oz = origins[n, 0], origins[n, 1], origins[n, 2]
+        k = 1
+        cur_lo[0] = -np.inf
+        cur_hi[0] = np.inf
+        st = 1
+        for i in range(6):
+            qx = ox + legp[i, 0]
+            qy = oy + legp[i, 1]
+            r2 = qx * qx + qy * qy
+            if dp == 0.0:
+                ra2 = r2
+                rb2 = r2
+            else:
+                rho = math.sqrt(r2)
+                ra = max(0.0, rho + dp)  # for the outer sphere and the cones along the line
+                rb = max(0.0, rho - dp)  # for the inner sphere
+                ra2 = ra * ra
+                rb2 = rb * rb
+            a2 = legp[i, 4] - ra2
+            if not a2 > 0.0:
+                st = 0
+                break
+            ch = math.sqrt(a2)
+            cl = -ch
+            for c in range(n_cones):
+                az = conep[i, c, 2]
+                cc = conep[i, c, 3]
+                ik = conep[i, c, 4]
+                rc2 = ra2 if conep[i, c, 6] > 0.0 else r2
+                p = qx * conep[i, c, 0] + qy * conep[i, c, 1]
+                b = p * az
+                x = p * p + conep[i, c, 5] * rc2
+                if x < 0.0:  # k < 0 only: the line misses the double cone
+                    st = 0
+                    break
+                sd = cc * math.sqrt(x)
+                c0 = p * p - cc * cc * rc2
+                if ik > 0.0:  # a half-line
+                    if az > 0.0:  # u >= the larger root
+                        cl = max(cl, (sd - b) * ik if b <= 0.0 else c0 / (-b - sd))
+                    else:  # u <= the smaller root
+                        ch = min(ch, -(b + sd) * ik if b >= 0.0 else c0 / (sd - b))
+                else:  # the segment between the roots, on the nappe side
+                    q = -(b + sd) if b >= 0.0 else sd - b
+                    if q == 0.0:  # through the apex, the line's direction outside the cone
+                        st = 0
+                        break
+                    ra_ = q * ik
+                    rb_ = c0 / q
+                    u1 = min(ra_, rb_)
+                    u2 = max(ra_, rb_)
+                    if p + 0.5 * (u1 + u2) * az < 0.0:  # on the opposite nappe
+                        st = 0
+                        break
+                    cl = max(cl, u1)
+                    ch = min(ch, u2)
+            if st == 0 or not ch > cl:
+                st = 0
+                break
+            b2 = legp[i, 3] - rb2  # hole |u| < bb
+            bb = math.sqrt(b2) if b2 > 0.0 else -1.0
+            qz = oz + legp[i, 2]
+            m = 0
+            if bb < 0.0:
+                al_lo[0], al_hi[0] = cl - qz, ch - qz
+                m = 1
+            else:
+                if min(ch, -bb) > cl:
+                    al_lo[m], al_hi[m] = cl - qz, min(ch, -bb) - qz
+                    m += 1
+                if ch > max(cl, bb):
+                    al_lo[m], al_hi[m] = max(cl, bb) - qz, ch - qz
+                    m += 1
+            k = _intersect(cur_lo, cur_hi, k, al_lo, al_hi, m, tmp_lo, tmp_hi) if m else 0
+            if k == 0:
+                st = 0
+                break
+        if st == 0:
+            k = 0
+        out_n[n] = k
+        for q in range(k):
+            out_lo[n, q] = cur_lo[q]
+            out_hi[n, q] = cur_hi[q]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -460,12 +597,16 @@ def _columns_kernel_z(origins, centres, lmin, lmax, cot_t, pad, lo, hi, count, l
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _vertical_kernel(origins, centres, lmin, lmax, axes, n_cones, legs_vertical, cot_t, dp, cth,
-                     iqa, lo, hi, count):  # pragma: no cover - compiled
-    """count −1 flags lines for the general kernel."""
+def _tilted_kernel(origins, legp, conep, n_cones, dp, lo, hi, count):  # pragma: no cover
+    """:func:`_tilted_set` of each line; count −1 flags lines for the general kernel."""
+    exact = dp == 0.0
     for n in range(origins.shape[0]):
-        a, b, st = _vertical_set(origins[n, 0], origins[n, 1], origins[n, 2], centres, lmin,
-                                 lmax, axes, n_cones, legs_vertical, cot_t, dp, cth, iqa)
+        if exact:  # a literal 0: the compiler drops the tube branches (about 2× faster)
+            a, b, st = _tilted_set(origins[n, 0], origins[n, 1], origins[n, 2], legp, conep,
+                                   n_cones, 0.0)
+        else:
+            a, b, st = _tilted_set(origins[n, 0], origins[n, 1], origins[n, 2], legp, conep,
+                                   n_cones, dp)
         if st == 1 and b > a:
             lo[n, 0], hi[n, 0], count[n] = a, b, 1
         else:
@@ -473,12 +614,11 @@ def _vertical_kernel(origins, centres, lmin, lmax, axes, n_cones, legs_vertical,
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _columns_kernel(origins, centres, lmin, lmax, axes, n_cones, legs_vertical, cot_t, pad, cth,
-                    cth_in, cth_out, iqa, iqa_in, iqa_out, lo, hi, count, length, len_in,
-                    len_out):  # pragma: no cover - compiled
-    """Exact sets and lengths of vertical lines; with ``pad > 0`` also the INNER and OUTER set
-    lengths (OUTER first: when it is empty, so are the others). count −1 flags lines for the
-    general kernel."""
+def _tilted_columns_kernel(origins, legp, cone_ex, cone_in, cone_out, n_cones, pad, lo, hi,
+                           count, length, len_in, len_out):  # pragma: no cover - compiled
+    """Exact sets and lengths of vertical lines (:func:`_tilted_set`); with ``pad > 0`` also
+    the INNER and OUTER set lengths (OUTER first: when it is empty, so are the others). count
+    −1 flags lines for the general kernel."""
     bounds = pad > 0.0
     for n in range(origins.shape[0]):
         ox, oy, oz = origins[n, 0], origins[n, 1], origins[n, 2]
@@ -486,16 +626,14 @@ def _columns_kernel(origins, centres, lmin, lmax, axes, n_cones, legs_vertical, 
         length[n] = 0.0
         if bounds:
             len_in[n] = 0.0
-            a, b, st = _vertical_set(ox, oy, oz, centres, lmin, lmax, axes, n_cones,
-                                     legs_vertical, cot_t, -pad, cth_out, iqa_out)
+            a, b, st = _tilted_set(ox, oy, oz, legp, cone_out, n_cones, -pad)
             if st < 0:
                 count[n] = -1
                 continue
             len_out[n] = max(0.0, b - a) if st == 1 else 0.0
             if not (st == 1 and b > a):
                 continue
-        a, b, st = _vertical_set(ox, oy, oz, centres, lmin, lmax, axes, n_cones, legs_vertical,
-                                 cot_t, 0.0, cth, iqa)
+        a, b, st = _tilted_set(ox, oy, oz, legp, cone_ex, n_cones, 0.0)
         if st < 0:
             count[n] = -1
             continue
@@ -503,8 +641,7 @@ def _columns_kernel(origins, centres, lmin, lmax, axes, n_cones, legs_vertical, 
             continue
         lo[n, 0], hi[n, 0], count[n], length[n] = a, b, 1, b - a
         if bounds:
-            a, b, st = _vertical_set(ox, oy, oz, centres, lmin, lmax, axes, n_cones,
-                                     legs_vertical, cot_t, pad, cth_in, iqa_in)
+            a, b, st = _tilted_set(ox, oy, oz, legp, cone_in, n_cones, pad)
             if st < 0:
                 count[n] = -1
                 continue
@@ -582,23 +719,25 @@ def line_sets(
     e = e / np.linalg.norm(e)
     m = origins.shape[0]
     count = np.zeros(m, dtype=np.int64)
-    cth = sets.vertical_cosines(pad, mode) if fast and e[2] == 1.0 else None
-    if cth is not None:
+    axis = next((a for a in range(3) if e[a] == 1.0), None)
+    fp = sets.fast_params(pad, mode, axis) if fast and axis is not None else None
+    if fp is not None:
+        cth, conep = fp
+        dp = 0.0 if mode == EXACT else (float(pad) if mode == INNER else -float(pad))
+        if axis != 2:  # x / y lines: the hole often splits a leg's set
+            return _pieces(sets, origins, conep, dp, axis)
         lo = np.zeros((m, 1))
         hi = np.zeros((m, 1))
-        dp = 0.0 if mode == EXACT else (float(pad) if mode == INNER else -float(pad))
         if sets.vertical:
             _vertical_kernel_z(origins, sets.centres, sets.lmin, sets.lmax, sets.cot_theta, dp,
                                lo, hi, count)
         else:
-            _vertical_kernel(origins, sets.centres, sets.lmin, sets.lmax, sets.cone_axes,
-                             sets.n_cones, sets.legs_vertical, sets.cot_theta, dp, cth,
-                             _inv_qa(sets, cth), lo, hi, count)
+            _tilted_kernel(origins, sets.leg_params, conep, sets.n_cones, dp, lo, hi, count)
         flagged = np.flatnonzero(count < 0)
         if len(flagged) == 0:
             return lo, hi, count
-        # two-piece lines: the general kernel for those
-        glo, ghi, gn = line_sets(sets, origins[flagged], e, pad, mode, fast=False)
+        # lines where a leg's set has two pieces: the piecewise closed-form kernel
+        glo, ghi, gn = _pieces(sets, origins[flagged], conep, dp, 2)
         lo = np.pad(lo, ((0, 0), (0, MAX_PIECES - 1)))
         hi = np.pad(hi, ((0, 0), (0, MAX_PIECES - 1)))
         lo[flagged], hi[flagged], count[flagged] = glo, ghi, gn
@@ -610,13 +749,45 @@ def line_sets(
     return lo, hi, count
 
 
-def _inv_qa(sets: LegSets, cth: np.ndarray) -> np.ndarray:
-    """``1/(a_z² − cos²θ')`` per leg and cone (the quadratic's leading coefficient)."""
-    az = sets.cone_axes[:, :, 2]
-    qa = az * az - (cth * cth)[:, None]
-    with np.errstate(divide="ignore"):
-        return np.ascontiguousarray(np.where(qa != 0.0, 1.0 / np.where(qa != 0.0, qa, 1.0),
-                                             0.0))
+def _pieces(sets: LegSets, origins: np.ndarray, conep: np.ndarray, dp: float,
+            axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_pieces_kernel` on lines along ``axis`` (coordinates permuted so that it comes
+    last); ``(lo, hi, count)`` as :func:`line_sets`."""
+    m = origins.shape[0]
+    lo, hi = np.zeros((m, MAX_PIECES)), np.zeros((m, MAX_PIECES))
+    count = np.zeros(m, dtype=np.int64)
+    o = np.ascontiguousarray(origins[:, list(_PERM[axis])])
+    _pieces_kernel(o, sets.leg_params_along(axis), conep, sets.n_cones, dp, lo, hi, count)
+    return lo, hi, count
+
+
+def _cone_params(sets: LegSets, cth: np.ndarray, axis: int = 2) -> np.ndarray:
+    """(6, 2, 7) cone rows for :func:`_tilted_set`: ``a_x, a_y, a_z, cc, 1/k, k, ±z flag`` with
+    ``cc = cos θ'`` (``cth``, tube-adjusted per leg; θ itself for axes ±z) and
+    ``k = a_z² − cc²``; coordinates permuted so that ``axis`` is the third (the line's)."""
+    out = np.empty((6, 2, 7))
+    p = _PERM[axis]
+    _cone_rows(sets.cone_axes, p[0], p[1], p[2], np.ascontiguousarray(cth, dtype=float),
+               math.cos(math.radians(sets.theta_deg)), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _cone_rows(axes, i0, i1, i2, cth, cos_theta, out):  # pragma: no cover - compiled
+    """:func:`_cone_params` (compiled: it runs for every tube radius of every map)."""
+    for i in range(6):
+        for c in range(2):
+            ax, ay, az = axes[i, c, i0], axes[i, c, i1], axes[i, c, i2]
+            vert = abs(az) >= 1.0 - 1e-12
+            if vert:
+                ax, ay, az = 0.0, 0.0, (1.0 if az > 0.0 else -1.0)
+            cc = cos_theta if vert else cth[i]
+            k = az * az - cc * cc
+            out[i, c, 0], out[i, c, 1], out[i, c, 2] = ax, ay, az
+            out[i, c, 3] = cc
+            out[i, c, 4] = 1.0 / k if k != 0.0 else 0.0
+            out[i, c, 5] = k
+            out[i, c, 6] = 1.0 if vert else 0.0
 
 
 class ColumnSets:
@@ -649,10 +820,10 @@ def column_sets(sets: LegSets, origins: np.ndarray, pad: float = 0.0,
         origins = np.c_[origins, np.zeros(len(origins))]
     origins = np.ascontiguousarray(origins.reshape(-1, 3))
     m = origins.shape[0]
-    cth = [sets.vertical_cosines(pad if mode != EXACT else 0.0, mode)
-           for mode in ((EXACT, INNER, OUTER) if pad > 0 else (EXACT,))]
-    if fast and all(c is not None for c in cth):
-        cth = cth * 3 if len(cth) == 1 else cth
+    fp = [sets.fast_params(pad, mode) for mode in ((EXACT, INNER, OUTER) if pad > 0
+                                                    else (EXACT,))]
+    if fast and all(f is not None for f in fp):
+        cone = [f[1] for f in (fp * 3 if len(fp) == 1 else fp)]
         lo, hi = np.zeros((m, 1)), np.zeros((m, 1))
         count = np.zeros(m, dtype=np.int64)
         length = np.empty(m)
@@ -662,20 +833,24 @@ def column_sets(sets: LegSets, origins: np.ndarray, pad: float = 0.0,
             _columns_kernel_z(origins, sets.centres, sets.lmin, sets.lmax, sets.cot_theta,
                               float(pad), lo, hi, count, length, len_in, len_out)
         else:
-            iqa = [_inv_qa(sets, c) for c in cth]
-            _columns_kernel(origins, sets.centres, sets.lmin, sets.lmax, sets.cone_axes,
-                            sets.n_cones, sets.legs_vertical, sets.cot_theta, float(pad),
-                            cth[0], cth[1], cth[2], iqa[0], iqa[1], iqa[2], lo, hi, count,
-                            length, len_in, len_out)
+            _tilted_columns_kernel(origins, sets.leg_params, cone[0], cone[1], cone[2],
+                                   sets.n_cones, float(pad), lo, hi, count, length, len_in,
+                                   len_out)
         flagged = np.flatnonzero(count < 0)
-        if len(flagged):  # two-piece lines: the general kernel for those
-            g = column_sets(sets, origins[flagged], pad, fast=False)
+        if len(flagged):  # two-piece lines: the piecewise closed-form kernel for those
+            sub = origins[flagged]
+            glo, ghi, gn = _pieces(sets, sub, cone[0], 0.0, 2)
             lo = np.pad(lo, ((0, 0), (0, MAX_PIECES - 1)))
             hi = np.pad(hi, ((0, 0), (0, MAX_PIECES - 1)))
-            lo[flagged], hi[flagged], count[flagged] = g.lo, g.hi, g.count
-            length[flagged] = g.length
+            lo[flagged], hi[flagged], count[flagged] = glo, ghi, gn
+            g = np.empty(len(flagged))
+            _set_lengths(glo, ghi, gn, g)
+            length[flagged] = g
             if pad > 0:
-                len_in[flagged], len_out[flagged] = g.length_inner, g.length_outer
+                for out, c, dp in ((len_in, cone[1], float(pad)),
+                                   (len_out, cone[2], -float(pad))):
+                    _set_lengths(*_pieces(sets, sub, c, dp, 2), g)
+                    out[flagged] = g
         if pad > 0:
             return ColumnSets(lo, hi, count, length, len_in, len_out)
         return ColumnSets(lo, hi, count, length)
