@@ -248,3 +248,14 @@ class ViewerProcess:
     @property
     def url(self) -> str:
         return self.state()["url"]
+
+
+def open_viewer_page(session: BrowserSession, viewer: ViewerProcess) -> Any:
+    """Open the viewer in ``session`` and wait for its first rendered 3D frame."""
+    pg = session.open(viewer.url, wait_client=lambda: viewer.state().get("clients", 0) >= 1)
+    # First rendered frame: the 3D region stops being a flat background.
+    wait_until(lambda: np.ptp(scene_pixels(pg), axis=(0, 1)).max() > 100
+               and len(np.unique(scene_pixels(pg).reshape(-1, 3), axis=0)) > 50,
+               60, "the first rendered frame", interval=0.3)
+    return pg
+

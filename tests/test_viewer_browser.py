@@ -15,6 +15,7 @@ from browser_support import (
     ViewerProcess,
     changed_pixels,
     click_button,
+    open_viewer_page,
     require_browser,
     scene_pixels,
     set_number_box,
@@ -30,26 +31,15 @@ AXES = ("x", "y", "z", "rx", "ry", "rz")
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
     require_browser()
-    from hexview.geometry import build_classic_6_6, default_geometry_path, save_geometry
-
-    work = tmp_path_factory.mktemp("view")
     args = ["--no-hdri", "--points", "20000"]
-    if not default_geometry_path().exists():  # the bundled default is optional here
-        path = save_geometry(build_classic_6_6(107, 150, 10, 30, 270, 25), work / "g.toml")
-        args += ["--geometry", str(path)]
-    with ViewerProcess(args, work) as vp:
+    with ViewerProcess(args, tmp_path_factory.mktemp("view")) as vp:
         yield vp
 
 
 @pytest.fixture(scope="module")
 def page(viewer):
     with BrowserSession() as session:
-        pg = session.open(viewer.url, wait_client=lambda: viewer.state().get("clients", 0) >= 1)
-        # First rendered frame: the 3D region stops being a flat background.
-        wait_until(lambda: np.ptp(scene_pixels(pg), axis=(0, 1)).max() > 100
-                   and len(np.unique(scene_pixels(pg).reshape(-1, 3), axis=0)) > 50,
-                   60, "the first rendered frame", interval=0.3)
-        yield pg
+        yield open_viewer_page(session, viewer)
 
 
 def test_cli_prints_url_on_loopback(viewer):

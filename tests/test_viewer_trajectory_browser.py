@@ -9,13 +9,13 @@ from __future__ import annotations
 import re
 import time
 
-import numpy as np
 import pytest
 from browser_support import (
     BrowserSession,
     ViewerProcess,
     changed_pixels,
     click_button,
+    open_viewer_page,
     require_browser,
     scene_pixels,
     set_number_box,
@@ -28,24 +28,15 @@ pytestmark = pytest.mark.browser
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
     require_browser()
-    from hexview.geometry import build_classic_6_6, default_geometry_path, save_geometry
-
-    work = tmp_path_factory.mktemp("view_traj")
     args = ["--no-hdri", "--points", "5000"]
-    if not default_geometry_path().exists():
-        path = save_geometry(build_classic_6_6(107, 150, 10, 30, 270, 25), work / "g.toml")
-        args += ["--geometry", str(path)]
-    with ViewerProcess(args, work) as vp:
+    with ViewerProcess(args, tmp_path_factory.mktemp("view_traj")) as vp:
         yield vp
 
 
 @pytest.fixture(scope="module")
 def page(viewer):
     with BrowserSession() as session:
-        pg = session.open(viewer.url, wait_client=lambda: viewer.state().get("clients", 0) >= 1)
-        wait_until(lambda: np.ptp(scene_pixels(pg), axis=(0, 1)).max() > 100, 60,
-                   "the first rendered frame", interval=0.3)
-        yield pg
+        yield open_viewer_page(session, viewer)
 
 
 def test_waypoints_plan_and_play(page, viewer):
