@@ -67,6 +67,15 @@ def tracking(geom: Geometry, path: Path, effect: dict | None = None, seed: int =
                 if key.startswith("L"):
                     i = int(key[1:]) - 1
                     meas[:, i] = _play(cmd[:, i], width)
+        elif name == "resonance":
+            # base-excited mode on every leg: x'' + 2ζω x' + ω² x = −L̈
+            from scipy.signal import lsim
+
+            w = 2 * np.pi * effect["frequency_hz"]
+            zeta = effect["damping_ratio"]
+            acc = np.gradient(np.gradient(cmd, t, axis=0), t, axis=0)
+            for i in range(6):
+                meas[:, i] += lsim(([-1.0], [1.0, 2 * zeta * w, w * w]), acc[:, i], t)[1]
         else:
             raise ValueError(name)
     meas = np.round((meas + rng.normal(0, noise_mm, meas.shape)) / QUANTUM_MM) * QUANTUM_MM

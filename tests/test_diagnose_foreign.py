@@ -94,6 +94,17 @@ def test_foreign_backlash(tmp_path, geom, seed, size):
         assert _gain(d) >= 2.0, d.fit
 
 
+def test_foreign_resonance_under_slow_motion_is_flagged_not_determined(tmp_path, geom):
+    """Slow sinusoidal motion excites a 25 Hz mode only quasi-statically: the effect is found,
+    but its frequency and damping must be reported as not determined by this data."""
+    eff = {"name": "resonance", "frequency_hz": 25.0, "damping_ratio": 0.05}
+    d = diagnose(fs.tracking(geom, tmp_path / "res.csv", eff, seed=31, duration_s=DURATION_S))
+    assert _names(d) == ["resonance"], d.mismatch["summary"]
+    ev = d.to_json()["effects"][0]["evidence"]
+    assert ev["identifiable"] is False
+    assert set(ev["not_determined"]) == {"frequency_hz", "damping_ratio"}
+
+
 def test_foreign_tracking_other_recorders(tmp_path, geom):
     """No cmd_L columns; 1 kHz without rate_hz metadata; 500 Hz; a wrong rate_hz."""
     eff = {"name": "servo_lag", "tau_s": 2e-3}
@@ -168,3 +179,23 @@ def test_foreign_survey(tmp_path, geom, seed):
             assert d.effects[0].legs == [int(key[1:])]
         if d.fit["heldout_rms_before"] >= 3 * floor:  # clearly above the noise
             assert _gain(d) >= 2.0, (eff, d.fit)
+
+
+def test_resonance_on_point_to_point_moves_is_identified(tmp_path, geom):
+    """Positive control for the flag above: jerk-limited moves excite the mode, so frequency
+    and damping are determined (and right)."""
+    from hexview.effects_file import EffectSpec
+    from hexview.sim import simulate_tracking, write_result
+    from hexview.trajectory import plan
+
+    w = np.array([[0, 0, 0, 0, 0, 0], [8, 3, 2, 0.3, 0, 1], [-6, 5, -2, 0, 0.4, -1],
+                  [0, 0, 0, 0, 0, 0.0]])
+    traj = plan(w)
+    spec = EffectSpec("resonance", {"frequency_hz": 30.0, "damping_ratio": 0.05})
+    res = simulate_tracking(geom, traj.t, traj.poses, [spec], seed=41, ext=False)
+    d = diagnose(write_result(tmp_path / "res.csv", res))
+    assert _names(d) == ["resonance"], d.mismatch["summary"]
+    ev = d.to_json()["effects"][0]["evidence"]
+    assert ev["identifiable"] is True
+    assert abs(d.effects[0].params["frequency_hz"] / 30.0 - 1) < 0.05
+    assert abs(d.effects[0].params["damping_ratio"] / 0.05 - 1) < 0.25

@@ -397,7 +397,7 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
                                               "gain": g},
                                 {"frequency_hz": u3[0], "damping_ratio": u3[1], "gain": u3[2]},
                                 [1, 2, 3, 4, 5, 6], [], EFFECTS["resonance"].explanation,
-                                delta["resonance"]))
+                                delta["resonance"], _mode_identifiability(f, zeta, u3[0])))
     bl = [x for x in terms if x.startswith("backlash:")]
     if bl:
         legs = sorted(int(x[-1]) for x in bl)
@@ -501,3 +501,21 @@ def _fit_block(before: np.ndarray, after: np.ndarray, hb: np.ndarray, ha: np.nda
             "heldout_rms_before": rms(hb), "heldout_rms_after": rms(ha),
             "max_before": np.nanmax(np.abs(before)), "max_after": np.nanmax(np.abs(after)),
             "per_channel": per}
+
+
+def _mode_identifiability(freq_hz: float, zeta: float, freq_sigma: float) -> dict:
+    """Whether this recording pins down the mode's frequency and damping.
+
+    Motion with no content near the mode excites it only quasi-statically (x ≈ −L̈/ω²): the
+    residual then follows the leg accelerations and ``resonance`` is the right *kind* of
+    effect, but frequency, damping and gain trade off. An over-damped fit (ζ ≥ 1, not a lightly
+    damped mode) or a frequency known to worse than 25 % is reported as not determined.
+    """
+    rel = freq_sigma / freq_hz if np.isfinite(freq_sigma) and freq_hz > 0 else np.inf
+    if zeta < 1.0 and rel <= 0.25:
+        return {"identifiable": True, "not_determined": []}
+    return {"identifiable": False, "not_determined": ["frequency_hz", "damping_ratio"],
+            "note": "the residual follows the leg accelerations, but this motion does not excite "
+                    "the mode near its frequency: frequency and damping are not determined "
+                    "(use point-to-point moves with jerk-limited edges to identify them)"}
+
