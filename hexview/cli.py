@@ -7,14 +7,13 @@ import argparse
 import importlib
 import sys
 
+from hexview._commands.common import UserError
 from hexview.geometry import GeometryError
+
+__all__ = ["COMMANDS", "UserError", "build_parser", "main"]
 
 #: Subcommands in the order ``hexview --help`` lists them.
 COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle", "diagnose")
-
-
-class UserError(Exception):
-    """An error in the user's input: printed as one line, exit code 2, no traceback."""
 
 
 def build_parser() -> argparse.ArgumentParser:

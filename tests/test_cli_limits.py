@@ -58,3 +58,10 @@ def test_bad_geometry_is_one_line_error(tmp_path):
     assert str(bad) in out.stderr and "'base.joints' must have 6 rows" in out.stderr
     out = run_cli("limits", "--stroke", "-3")
     assert out.returncode == 2 and "must be positive" in out.stderr
+
+
+def test_user_error_is_one_line_under_python_m():
+    # `python -m hexview.cli` runs the CLI as __main__: its UserError must still be caught
+    out = run_cli("limits", "--pivot", "0,0")
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr and "--pivot needs X,Y,Z" in out.stderr

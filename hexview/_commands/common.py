@@ -10,6 +10,14 @@ from pathlib import Path
 from hexview.geometry import Geometry, default_geometry, load_geometry
 
 
+class UserError(Exception):
+    """An error in the user's input: printed as one line, exit code 2, no traceback.
+
+    Defined here, not in ``hexview.cli``: run as ``python -m hexview.cli`` that module is
+    ``__main__``, and a second import of ``hexview.cli`` would make a second, uncaught class.
+    """
+
+
 def add_geometry_options(p: argparse.ArgumentParser, stroke: bool = True) -> None:
     p.add_argument(
         "--geometry",

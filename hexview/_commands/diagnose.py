@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     import sys
 
-    from hexview.cli import UserError
+    from hexview._commands.common import UserError
     from hexview.diagnose import DiagnoseError, diagnose, write_report
     from hexview.effects_file import EffectsFileError
     from hexview.recording import RecordingError

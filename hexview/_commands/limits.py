@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from hexview._commands.common import add_geometry_options, geometry_from_args, print_json
-from hexview.cli import UserError
+from hexview._commands.common import UserError, add_geometry_options, geometry_from_args, print_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from hexview.cli import UserError
+    from hexview._commands.common import UserError
     from hexview.trajectory import (
         MotionLimits,
         ValidationLimits,

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from hexview.cli import UserError
+    from hexview._commands.common import UserError
     from hexview.recording import RecordingError, read_recording
     from hexview.settle import analyze_settle, plot_settle
 

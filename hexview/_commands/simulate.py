@@ -40,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexview.cli import UserError
+    from hexview._commands.common import UserError
     from hexview.effects_file import EffectsFileError, load_effects, save_effects
     from hexview.recording import RecordingError
     from hexview.sim import DEFAULT_EXT_NOISE, record_tracking

@@ -47,7 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from hexview.cli import UserError
+    from hexview._commands.common import UserError
     from hexview.controllers import ControllerFault, SafetyLimits, approach, connect_url
     from hexview.recording import RecordingError
     from hexview.trajectory import ValidationLimits, certify, load_trajectory_csv

@@ -48,7 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from hexview.cli import UserError
+    from hexview._commands.common import UserError
 
     if not args.step > 0:
         raise UserError(f"--step must be positive, got {args.step:g}")
