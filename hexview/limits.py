@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from hexview.constraints import CONSTRAINTS, raw_margins
+from hexview.constraints import CONSTRAINTS, _scales, raw_margins
 from hexview.geometry import Geometry
 from hexview.kinematics import pose_from_pivot_pose
 
@@ -135,24 +135,23 @@ def axis_limits(
     lo = np.where(first_bad > 0, dist[np.arange(idx.size), np.maximum(first_bad - 1, 0)], 0.0)
     lo = np.where(bounded, lo, hi)
 
-    # Bisection on every bounded ray at once: invariant lo feasible, hi infeasible.
+    def bisect(lo: np.ndarray, hi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n halvings of every bounded ray at once: lo stays feasible, hi infeasible."""
+        for _ in range(n):
+            mid = 0.5 * (lo + hi)
+            mid_ok = raw_margins(geom, poses_at(mid[:, None]))[:, 0].min(axis=(-1, -2)) >= 0
+            lo = np.where(bounded & mid_ok, mid, lo)
+            hi = np.where(bounded & ~mid_ok, mid, hi)
+        return lo, hi
+
     n_iter = halvings if halvings is not None else int(np.ceil(np.log2(max(stp.max(), tol) / tol)))
-    for _ in range(n_iter):
-        mid = 0.5 * (lo + hi)
-        mid_ok = raw_margins(geom, poses_at(mid[:, None]))[:, 0].min(axis=(-1, -2)) >= 0
-        lo = np.where(bounded & mid_ok, mid, lo)
-        hi = np.where(bounded & ~mid_ok, mid, hi)
+    lo, hi = bisect(lo, hi, n_iter)
 
     # What binds: the constraint violated first just past the limit. A coarse bracket (the
     # paper's 8 halvings) can leave several violated at `hi`, so refine a copy further.
-    b_lo, b_hi = lo.copy(), hi.copy()
-    for _ in range(40):
-        mid = 0.5 * (b_lo + b_hi)
-        mid_ok = raw_margins(geom, poses_at(mid[:, None]))[:, 0].min(axis=(-1, -2)) >= 0
-        b_lo = np.where(bounded & mid_ok, mid, b_lo)
-        b_hi = np.where(bounded & ~mid_ok, mid, b_hi)
+    _, b_hi = bisect(lo, hi, 40)
     past = raw_margins(geom, poses_at(b_hi[:, None]))[:, 0]  # (R, 6, 4)
-    scale = np.array([geom.stroke, geom.stroke, geom.max_inclination, geom.max_inclination])
+    scale = _scales(geom)
     flat = (past / scale).reshape(idx.size, 24)
     worst = np.argmin(flat, axis=1)
     legs, cons = worst // 4 + 1, worst % 4
