@@ -1,0 +1,94 @@
+"""Trajectories: jerk-limited planning through waypoints, sampling at the controller rate, and
+validation of every sample.
+
+Pipeline (one direction, DESIGN.md §5)::
+
+    waypoints (M, 6) ──plan()──▶ Trajectory ──validate()──▶ ValidationReport
+                                    │                              │
+                                    └──────── certify() ───────────┴──▶ ValidatedTrajectory
+                                                                        (the only thing a
+                                                                         controller streams)
+
+Units: mm, degrees, seconds (DESIGN.md §1); poses ``(x, y, z, rx, ry, rz)``.
+
+Planning
+    One ruckig segment per pair of consecutive waypoints (the community edition has no
+    intermediate waypoints), phase-synchronised so that a segment that starts and ends at rest
+    is a straight line in pose space, with its duration rounded up to a whole number of
+    controller cycles so every waypoint lands exactly on a sample. Each segment starts at its
+    waypoint with the velocity and acceleration of the previous segment's end state. By
+    default the platform stops at every waypoint; pass-through waypoints keep a velocity along
+    the local tangent (see :func:`hexview._trajectory.profile.pass_through_velocities`), and
+    the path then bends near them instead of having corners.
+
+Validation
+    For every sample: inverse kinematics, stroke and inclination margins, and leg velocity and
+    acceleration against explicit limits. Leg velocity and acceleration are computed
+    *analytically* from the sampled pose, pose velocity and pose acceleration
+    (``L̇ = u·l̇``, ``L̈ = u·l̈ + (|l̇|² − L̇²)/L``), not by differencing; for a trajectory read
+    from a CSV the pose velocity and acceleration are second-order central differences of the
+    poses (``numpy.gradient``) on the sample times.
+"""
+
+from __future__ import annotations
+
+from hexview.trajectory.certify import ValidatedTrajectory, certify, geometry_fingerprint
+from hexview.trajectory.csv_io import (
+    load_trajectory_csv,
+    load_waypoints_csv,
+    save_trajectory_csv,
+    save_waypoints_csv,
+)
+from hexview.trajectory.planning import plan, trajectory_from_samples
+from hexview.trajectory.types import (
+    AXES,
+    DEFAULT_ACCELERATION,
+    DEFAULT_JERK,
+    DEFAULT_LEG_ACCELERATION,
+    DEFAULT_LEG_VELOCITY,
+    DEFAULT_RATE_HZ,
+    DEFAULT_VELOCITY,
+    VALIDATION_CONSTRAINTS,
+    InfeasibleTrajectoryError,
+    MotionLimits,
+    Trajectory,
+    ValidationLimits,
+    WaypointError,
+)
+from hexview.trajectory.validation import (
+    ValidationReport,
+    Violation,
+    ViolationInterval,
+    validate,
+    validate_samples,
+)
+
+__all__ = [
+    "AXES",
+    "DEFAULT_ACCELERATION",
+    "DEFAULT_JERK",
+    "DEFAULT_LEG_ACCELERATION",
+    "DEFAULT_LEG_VELOCITY",
+    "DEFAULT_RATE_HZ",
+    "DEFAULT_VELOCITY",
+    "InfeasibleTrajectoryError",
+    "MotionLimits",
+    "Trajectory",
+    "VALIDATION_CONSTRAINTS",
+    "ValidatedTrajectory",
+    "ValidationLimits",
+    "ValidationReport",
+    "Violation",
+    "ViolationInterval",
+    "WaypointError",
+    "certify",
+    "geometry_fingerprint",
+    "load_trajectory_csv",
+    "load_waypoints_csv",
+    "plan",
+    "save_trajectory_csv",
+    "save_waypoints_csv",
+    "trajectory_from_samples",
+    "validate",
+    "validate_samples",
+]
