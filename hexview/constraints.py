@@ -74,6 +74,10 @@ def raw_margins(geom: Geometry, poses: np.ndarray) -> np.ndarray:
     plat_axes = geom.platform_axes if moving else np.zeros((6, 3))
     _margins_kernel(flat, geom.base_joints, geom.platform_joints, geom.home_z, geom.length_min,
                     geom.length_max, geom.base_axes, plat_axes, moving, geom.max_inclination, out)
+    if not geom.platform_inclination:
+        # one inclination constraint per leg (at the base joint): the platform column repeats
+        # it, so it can never bind first (argmin picks the base column on a tie)
+        out[..., 3] = out[..., 2]
     return out.reshape(lead + (6, 4))
 
 

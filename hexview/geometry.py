@@ -64,6 +64,10 @@ class Geometry:
         Mount axis of each platform joint in the *platform* frame (it moves with the platform).
         ``None`` (default) keeps the paper's rule: the platform joints are measured against the
         global +z axis too.
+    platform_inclination : bool
+        ``False``: the platform joints have no angle limit of their own; each leg has one
+        inclination constraint, at its base joint (TOML ``joint_limits.platform_inclination``).
+        Used by the ``joint_mount_tilt`` model of DESIGN.md §4, which tilts only that one.
     name : str
     source : str
         Where it came from (file path or builder), used in error messages.
@@ -77,6 +81,7 @@ class Geometry:
     home_offset: np.ndarray = field(default_factory=lambda: np.zeros(6))
     base_axes: np.ndarray = field(default_factory=lambda: np.tile([0.0, 0.0, 1.0], (6, 1)))
     platform_axes: np.ndarray | None = None
+    platform_inclination: bool = True
     name: str = "unnamed"
     source: str = "<memory>"
     extra: dict = field(default_factory=dict)
@@ -92,6 +97,7 @@ class Geometry:
         set_(self, "home_z", float(self.home_z))
         set_(self, "stroke", float(self.stroke))
         set_(self, "max_inclination", float(self.max_inclination))
+        set_(self, "platform_inclination", bool(self.platform_inclination))
 
     # -- derived quantities -------------------------------------------------------------
     @property
@@ -266,6 +272,10 @@ def geometry_from_dict(data: dict, source: str = "<dict>") -> Geometry:
         offset = np.array([_number(v, "legs.home_offset", source) for v in offs])
     base_axes = _get(data, "joint_limits.base_axes", source, required=False)
     plat_axes = _get(data, "joint_limits.platform_axes", source, required=False)
+    plat_incl = _get(data, "joint_limits.platform_inclination", source, required=False)
+    if plat_incl is not None and not isinstance(plat_incl, bool):
+        raise GeometryError(f"{source}: 'joint_limits.platform_inclination' must be true or "
+                            f"false, got {plat_incl!r}")
     geom = Geometry(
         base_joints=base,
         platform_joints=plat,
@@ -283,6 +293,7 @@ def geometry_from_dict(data: dict, source: str = "<dict>") -> Geometry:
             if plat_axes is not None
             else None
         ),
+        platform_inclination=True if plat_incl is None else plat_incl,
         name=str(data.get("name", Path(source).stem)),
         source=source,
         extra={k: v for k, v in data.items() if k not in {"name", "base", "platform", "legs",
@@ -354,6 +365,8 @@ def geometry_to_toml(geom: Geometry) -> str:
         lines.append(f"base_axes = {rows(geom.base_axes)}")
     if geom.platform_axes is not None:
         lines.append(f"platform_axes = {rows(geom.platform_axes)}")
+    if not geom.platform_inclination:
+        lines.append("platform_inclination = false")
     return "\n".join(lines) + "\n"
 
 

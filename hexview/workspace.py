@@ -466,7 +466,8 @@ def paper_grid_workspace(
     rot = rotation_from_angles(np.asarray(orientation, float))
     tops = geom.platform_joints @ rot.T  # R·p_i
     cos_t = math.cos(math.radians(geom.max_inclination))
-    plat_axes = (np.tile([0.0, 0.0, 1.0], (6, 1)) if geom.platform_axes is None
+    plat_axes = (geom.base_axes if not geom.platform_inclination  # the base cone again
+                 else np.tile([0.0, 0.0, 1.0], (6, 1)) if geom.platform_axes is None
                  else geom.platform_axes @ rot.T)
     lmin, lmax = geom.length_min, geom.length_max
     zcol = gz[:, None] + geom.home_z

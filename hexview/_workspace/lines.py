@@ -62,7 +62,8 @@ class LegSets:
         self.centres = np.array([0.0, 0.0, geom.home_z]) + geom.platform_joints @ rot.T \
             - geom.base_joints
         plat_axes = (
-            np.tile([0.0, 0.0, 1.0], (6, 1)) if geom.platform_axes is None
+            geom.base_axes if not geom.platform_inclination  # no cone of its own
+            else np.tile([0.0, 0.0, 1.0], (6, 1)) if geom.platform_axes is None
             else geom.platform_axes @ rot.T
         )
         axes = np.stack([geom.base_axes, plat_axes], axis=1)

@@ -32,14 +32,14 @@ def _feasible(x, y, z, rx, ry, rz, base, plat, lmin, lmax, base_axes, plat_axes,
             return False
         if lx * base_axes[i, 0] + ly * base_axes[i, 1] + lz * base_axes[i, 2] < length * cos_t:
             return False
-        if moving:
+        if moving == 1:
             ax, ay, az = plat_axes[i, 0], plat_axes[i, 1], plat_axes[i, 2]
             wx = r00 * ax + r01 * ay + r02 * az
             wy = r10 * ax + r11 * ay + r12 * az
             wz = r20 * ax + r21 * ay + r22 * az
             if lx * wx + ly * wy + lz * wz < length * cos_t:
                 return False
-        elif lz < length * cos_t:
+        elif moving == 0 and lz < length * cos_t:
             return False
     return True
 
@@ -109,8 +109,9 @@ def ray_limits(
     pos = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 3))
     phi = np.radians(np.asarray(directions_deg, dtype=float).reshape(-1))
     dirs = np.ascontiguousarray(np.stack([np.cos(phi), np.sin(phi)], axis=1))
-    moving = geom.platform_axes is not None
-    plat_axes = geom.platform_axes if moving else np.zeros((6, 3))
+    # 0: platform joints against global +z; 1: moving platform axes; 2: no platform cone
+    moving = 2 if not geom.platform_inclination else int(geom.platform_axes is not None)
+    plat_axes = geom.platform_axes if moving == 1 else np.zeros((6, 3))
     n_bisect = max(0, int(math.ceil(math.log2(coarse / tol))))
     out = np.empty((pos.shape[0], dirs.shape[0]))
     pos_abs = pos + np.array([0.0, 0.0, geom.home_z])

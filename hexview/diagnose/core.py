@@ -77,6 +77,15 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
              *, margin: float | None = None) -> Diagnosis:
     """Compare a recording with the nominal model and explain what is left.
 
+    Channels, not kinds, decide what is analysed (DESIGN.md §4): the commanded legs (cmd_L vs
+    IK of the commanded pose), the encoders (meas_L vs the servo baseline, for time series)
+    and the external pose (ext vs the model of the encoder-measured legs, wherever a row has
+    one: a survey's settled rows, or ext on every or every N-th sample of a tracking
+    recording). The effects each channel can see are disjoint (the loop closes on the
+    encoders, so static effects show only in ext, and the servo effects only in the
+    encoders), so the joint fit over channels separates into one fit per channel; the
+    findings, the mismatch and the fit are merged.
+
     Parameters
     ----------
     recording : Recording or path
@@ -97,64 +106,125 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
     kind = rec.kind
     name = rec.path.name if rec.path is not None else "<memory>"
     notes: list[str] = []
+    kw = {} if margin is None else {"margin": margin}
     if kind == "limits":
         from hexview.diagnose.limits_diag import analyse_limits_arrays
 
         out = analyse_limits_arrays(geom, rec.data["axis"], rec.data["direction"],
-                                    rec.data["limit"], rec.metadata,
-                                    **({} if margin is None else {"margin": margin}))
-    elif kind in ("tracking", "trajectory", "survey"):
-        if rec.meas_legs is None:
-            raise DiagnoseError(f"{name}: a {kind} recording needs meas_L1..meas_L6 columns")
-        cmd_pose = rec.cmd_pose
-        cmd_legs = rec.cmd_legs
-        c0 = None
-        if cmd_legs is not None:
-            c0, c0_info = check_controller_model(geom, cmd_pose, cmd_legs)
-            if c0 is not None:
-                notes.append("cmd_L differs from IK(nominal, cmd pose): the controller's "
-                             "kinematic model is not the nominal one (fitted as pivot_offset).")
-            elif c0_info.get("unexplained"):
-                notes.append(f"cmd_L differs from IK(nominal, cmd pose) by up to "
-                             f"{c0_info['max_abs_mm']:.3g} mm and a pivot offset does not "
-                             "explain it (another controller kinematic model?).")
-        else:
-            cmd_legs = leg_lengths(geom, cmd_pose)
-            notes.append("no cmd_L columns: commanded legs computed as IK(nominal, cmd pose)")
-        kw = {} if margin is None else {"margin": margin}
-        if kind == "survey":
-            from hexview.diagnose.survey import analyse_survey_arrays
-
-            ext = rec.ext_pose
-            if ext is None:
-                raise DiagnoseError(f"{name}: a survey recording needs ext_x..ext_rz columns")
-            payload = rec.data.get("payload_kg")
-            if payload is None or np.all(np.isnan(payload)):
-                payload = np.full(len(rec), rec.payload_kg or 0.0)
-            out = analyse_survey_arrays(geom, rec.t, ext, rec.meas_legs, payload,
-                                        rec.payload_com_mm, **kw)
-        else:
-            from hexview.diagnose.tracking import analyse_tracking_arrays
-
-            out = analyse_tracking_arrays(rec.t, cmd_legs, rec.meas_legs, rec.rate_hz, **kw)
-            if out["noise"].get("rate_note"):
-                notes.append(out["noise"]["rate_note"] + ".")
-        if c0 is not None:
-            out["findings"].append(c0)
-            out["mismatch"]["detected"] = True
-            out["mismatch"]["channels"] = out["mismatch"]["channels"] + [
-                f"cmd_L{i}" for i in range(1, 7)]
-            out["mismatch"]["summary"] += (
-                f" The commanded legs are not IK(nominal, commanded pose): the controller "
-                f"rotates about a pivot offset by ({c0.params['dx_mm']:.3g}, "
-                f"{c0.params['dy_mm']:.3g}, {c0.params['dz_mm']:.3g}) mm.")
-    else:
+                                    rec.data["limit"], rec.metadata, **kw)
+        return _assemble(name, kind, [("limits", out)], [], notes)
+    if kind not in ("tracking", "trajectory", "survey"):
         raise DiagnoseError(f"{name}: cannot diagnose a recording of kind {kind!r}")
-    if not out["findings"] and out["mismatch"]["detected"]:
-        notes.append("The residual is above the noise floor but no effect of the library "
-                     "explains it significantly.")
-    return Diagnosis(recording=name, kind=kind, mismatch=out["mismatch"],
-                     effects=out["findings"], fit=out["fit"],
-                     unidentifiable=out["unidentifiable"], candidates=out["candidates"],
-                     noise=out["noise"], notes=notes, extras=out.get("extras", {}),
-                     plot_data=out["plot_data"])
+    if rec.meas_legs is None:
+        raise DiagnoseError(f"{name}: a {kind} recording needs meas_L1..meas_L6 columns")
+    cmd_pose, cmd_legs = rec.cmd_pose, rec.cmd_legs
+    c0 = None
+    if cmd_legs is not None:
+        c0, c0_info = check_controller_model(geom, cmd_pose, cmd_legs)
+        if c0 is not None:
+            notes.append("cmd_L differs from IK(nominal, cmd pose): the controller's "
+                         "kinematic model is not the nominal one (fitted as pivot_offset).")
+        elif c0_info.get("unexplained"):
+            notes.append(f"cmd_L differs from IK(nominal, cmd pose) by up to "
+                         f"{c0_info['max_abs_mm']:.3g} mm and a pivot offset does not "
+                         "explain it (another controller kinematic model?).")
+    else:
+        cmd_legs = leg_lengths(geom, cmd_pose)
+        notes.append("no cmd_L columns: commanded legs computed as IK(nominal, cmd pose)")
+    parts: list[tuple[str, dict]] = []
+    series = kind != "survey"
+    if series:
+        from hexview.diagnose.tracking import analyse_tracking_arrays
+
+        enc = analyse_tracking_arrays(rec.t, cmd_legs, rec.meas_legs, rec.rate_hz, **kw)
+        if enc["noise"].get("rate_note"):
+            notes.append(enc["noise"]["rate_note"] + ".")
+        parts.append(("encoders", enc))
+    ext = rec.ext_pose
+    ext_rows = 0 if ext is None else int(np.isfinite(ext).all(axis=1).sum())
+    if kind == "survey" and ext_rows == 0:
+        raise DiagnoseError(f"{name}: a survey recording needs ext_x..ext_rz columns")
+    if ext_rows >= 8:
+        from hexview.diagnose.external import analyse_external, approach_directions
+
+        payload = rec.data.get("payload_kg")
+        if payload is None or np.all(np.isnan(payload)):
+            payload = np.full(len(rec), rec.payload_kg or 0.0)
+        if series:  # the legs' last move direction from the (noise-free) commanded legs
+            dirs = approach_directions(cmd_legs, min_step=1e-9)
+            vel = np.gradient(cmd_legs, rec.t, axis=0)
+        else:
+            dirs, vel = None, None
+        parts.append(("ext", analyse_external(geom, rec.t, ext, rec.meas_legs, payload,
+                                              rec.payload_com_mm, directions=dirs,
+                                              leg_velocity=vel, **kw)))
+        if series:
+            notes.append(f"external pose on {ext_rows} of {len(rec)} rows: static effects "
+                         "are diagnosed through it, servo effects through the encoders.")
+    elif series and ext_rows:
+        notes.append(f"only {ext_rows} rows carry an external pose: too few for the external "
+                     "channel (needs 8)")
+    return _assemble(name, kind, parts, [c0] if c0 is not None else [], notes)
+
+
+def _assemble(name: str, kind: str, parts: list[tuple[str, dict]], extra_findings: list,
+              notes: list[str]) -> Diagnosis:
+    """Merge the channels' results into one :class:`Diagnosis` (DESIGN.md §4 JSON).
+
+    The top-level ``fit`` is that of the channel with the largest excess over its noise (the
+    main mismatch); every channel's fit is under ``fit["channels"]``.
+    """
+    findings = [f for _, p in parts for f in p["findings"]] + extra_findings
+    def excess(p: dict) -> float:
+        return float(p.get("stats", {}).get("excess_sigma", 0.0) or 0.0)
+
+    main = max(parts, key=lambda cp: excess(cp[1]))[1]
+    mismatch = dict(main["mismatch"])
+    if len(parts) > 1:
+        mismatch["detected"] = any(p["mismatch"]["detected"] for _, p in parts)
+        mismatch["channels"] = [c for _, p in parts for c in p["mismatch"]["channels"]]
+        mismatch["legs"] = sorted({leg for _, p in parts for leg in p["mismatch"]["legs"]})
+        mismatch["time_windows"] = [w for _, p in parts for w in p["mismatch"]["time_windows"]]
+        mismatch["summary"] = " ".join(f"[{c}] {p['mismatch']['summary']}" for c, p in parts)
+        mismatch["per_channel"] = {c: {k: v for k, v in p["mismatch"].items() if k != "summary"}
+                                   for c, p in parts}
+    if extra_findings:
+        c0 = extra_findings[0]
+        mismatch["detected"] = True
+        mismatch["channels"] = mismatch["channels"] + [f"cmd_L{i}" for i in range(1, 7)]
+        mismatch["summary"] += (
+            f" The commanded legs are not IK(nominal, commanded pose): the controller "
+            f"rotates about a pivot offset by ({c0.params['dx_mm']:.3g}, "
+            f"{c0.params['dy_mm']:.3g}, {c0.params['dz_mm']:.3g}) mm.")
+    fit = dict(main["fit"])
+    if len(parts) > 1:
+        fit["channels"] = {c: p["fit"] for c, p in parts}
+    if not findings and mismatch["detected"]:
+        notes.append("The residual is above the noise floor but no effect of the library, and "
+                     "no covariate of the signature search, explains it significantly.")
+    noise = main["noise"] if len(parts) == 1 else {c: p["noise"] for c, p in parts}
+    extras: dict = {}
+    for _, p in parts:
+        extras.update(p.get("extras", {}))
+    plot = main["plot_data"]
+    return Diagnosis(recording=name, kind=kind, mismatch=mismatch, effects=findings, fit=fit,
+                     unidentifiable=_unidentifiable(parts, findings),
+                     candidates=[c for _, p in parts for c in p["candidates"]],
+                     noise=noise, notes=notes, extras=extras, plot_data=plot)
+
+
+def _unidentifiable(parts: list[tuple[str, dict]], findings: list) -> list[dict]:
+    """Each channel's list of what it cannot see, less what another channel did see or can."""
+    found = {f.name for f in findings}
+    seen_elsewhere = set()
+    if any(c == "ext" for c, _ in parts):
+        seen_elsewhere |= {"leg_offset", "leg_scale", "joint_position", "compliance",
+                           "thermal_drift"}
+    out, names = [], set()
+    for _, p in parts:
+        for u in p["unidentifiable"]:
+            if u["name"] in found or u["name"] in seen_elsewhere or u["name"] in names:
+                continue
+            names.add(u["name"])
+            out.append(u)
+    return out

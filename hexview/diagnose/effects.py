@@ -29,6 +29,8 @@ __all__ = [
     "EffectInfo",
     "GRAVITY",
     "first_order_lag",
+    "friction_response",
+    "loop_disturbance_impulse",
     "leg_forces",
     "limits_geometry",
     "play_operator",
@@ -125,6 +127,37 @@ EFFECTS: dict[str, EffectInfo] = {
             "lengths during rotations change.",
         ),
         EffectInfo(
+            "coulomb_friction", ("tracking",), "L<i> mm/s² (friction as a drive deceleration)",
+            "Dry (Coulomb) friction in the leg's drive and guides: a force of constant size "
+            "opposing the leg's velocity. The position loop sees it as a disturbance that flips "
+            "sign at every start and reversal; its following error lies against the motion, "
+            "is largest just after the flip and is pulled in by the velocity loop's integrator, "
+            "so at rest it decays to zero. Backlash, by contrast, holds its half-width error "
+            "after the motion stops.",
+        ),
+        EffectInfo(
+            "servo_loop", ("tracking",), "kp_per_s, kv_per_s",
+            "The real position loop is tuned differently from the nominal one: another "
+            "position gain (bandwidth) and velocity gain (damping). The whole step response "
+            "changes, its rise, overshoot and settling, not only a lag proportional to velocity "
+            "or a ring at one frequency; it is fitted as the servo baseline itself.",
+        ),
+        EffectInfo(
+            "approach_hysteresis", ("survey", "tracking"), "L<i> mm (full width)",
+            "The real leg length at a settled pose depends on the direction the leg last moved "
+            "in: play between a motor-side encoder and the leg (the nut, the coupling, the "
+            "joint) or friction hysteresis in the strut. Coming from below the leg stops short "
+            "by half the width; coming from above it stops long. The order of the poses is "
+            "known, so each leg's last move direction is the covariate.",
+        ),
+        EffectInfo(
+            "cyclic_error", ("survey", "tracking"), "period_mm, L<i> mm, L<i>_phase_deg",
+            "A periodic error of the leg drive, repeating with the leg's travel: the lead "
+            "screw's pitch error and wobble, a rotary encoder's interpolation error or the "
+            "motor's cogging, seen as a sinusoid in the leg's length with the screw lead (or a "
+            "fraction of it) as its period. The period is scanned.",
+        ),
+        EffectInfo(
             "inclination_limit", ("limits",), "max_inclination_deg",
             "(extension) The real joints reach their angular stop at a different angle than the "
             "model's inclination limit (another joint type, conservative soft limit, clearance "
@@ -198,6 +231,34 @@ def play(u: np.ndarray, width: np.ndarray) -> np.ndarray:
     y = np.empty_like(u)
     _PLAY(u, h, y)
     return y
+
+
+def loop_disturbance_impulse(kp: float, kv: float, ki: float, dt: float,
+                             duration_s: float = 1.0) -> np.ndarray:
+    """Position response of the cascaded loop (P position over PI velocity, the structure of
+    :mod:`hexview.sim.servo`) to a unit drive-acceleration disturbance during tick 0, mm per
+    mm/s², sampled at the start of each tick. The loop integrator pulls the error back to zero,
+    so a constant disturbance leaves no error at rest."""
+    n = max(2, int(round(duration_s / dt)))
+    h = np.zeros(n)
+    x = v = integ = 0.0
+    for k in range(n):
+        h[k] = x
+        ev = -kp * x - v
+        integ += ki * ev * dt
+        acc = kv * ev + integ + (1.0 if k == 0 else 0.0)
+        x += v * dt + 0.5 * acc * dt * dt
+        v += acc * dt
+    return h
+
+
+def friction_response(v: np.ndarray, impulse: np.ndarray, v_eps: float = 1e-6) -> np.ndarray:
+    """Following error per unit Coulomb friction (mm per mm/s² of deceleration), per column:
+    the loop's response to a disturbance ``−sign(v)`` while the leg moves (none at rest)."""
+    from scipy.signal import fftconvolve
+
+    d = -np.sign(v) * (np.abs(v) > v_eps)
+    return fftconvolve(d, impulse[:, None], axes=0)[: v.shape[0]]
 
 
 def first_order_lag(u: np.ndarray, tau: float, dt: float) -> np.ndarray:
@@ -341,22 +402,31 @@ def survey_columns(geom: Geometry, ext: np.ndarray, meas: np.ndarray, t: np.ndar
 
 
 # -- limits geometries -----------------------------------------------------------------------
-def tilted_axes(geom: Geometry, tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """Base and platform mount axes tilted from +z by ``tilt_deg`` toward each leg's home
-    direction (its horizontal projection). The platform axes are in the platform frame, which
-    coincides with the base frame's orientation at home."""
+def tilted_axes(geom: Geometry, tilt_deg: float) -> np.ndarray:
+    """The base mount axes tilted by ``tilt_deg`` toward each leg's home direction.
+
+    DESIGN.md §4 (clarification): the tilt acts on the inclination constraint the nominal model
+    has, the leg's inclination at its base joint, and adds no constraint. Each base axis ``a``
+    is rotated about ``a × h`` (h: the horizontal home direction of its leg) by the tilt, so
+    ``tilt_deg = 0`` returns the geometry's own axes exactly and a +z axis becomes
+    ``sin(t)·h + cos(t)·z``. Negative tilts lean the axes away from the legs.
+    """
     lv = leg_vectors(geom, np.zeros(6))
-    h = lv[:, :2] / np.linalg.norm(lv[:, :2], axis=1, keepdims=True)
+    h = np.column_stack([lv[:, :2], np.zeros(6)])
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    a = np.asarray(geom.base_axes, float)
     t = np.radians(tilt_deg)
-    ax = np.column_stack([np.sin(t) * h, np.full(6, np.cos(t))])
-    return ax, ax.copy()
+    # component of h orthogonal to a: the direction the axis leans toward
+    w = h - np.einsum("ij,ij->i", h, a)[:, None] * a
+    w /= np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-15)
+    return np.cos(t) * a + np.sin(t) * w
 
 
 def limits_geometry(geom: Geometry, name: str, params: dict[str, float]) -> Geometry:
     """The geometry the constraint model should use when effect ``name`` is present."""
     if name == "joint_mount_tilt":
-        b, p = tilted_axes(geom, params["tilt_deg"])
-        return geom.replace(base_axes=b, platform_axes=p)
+        return geom.replace(base_axes=tilted_axes(geom, params["tilt_deg"]),
+                            platform_inclination=False)
     if name == "pivot_offset":
         d = np.array([params.get("dx_mm", 0.0), params.get("dy_mm", 0.0),
                       params.get("dz_mm", 0.0)])

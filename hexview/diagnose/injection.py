@@ -167,14 +167,15 @@ def _survey_recording(geom: Geometry, case: Case):
 
 
 def _tilted(geom: Geometry, tilt_deg: float) -> Geometry:
-    """Independent implementation of DESIGN.md's tilted mount axes."""
+    """Independent implementation of DESIGN.md's tilted mount axes (base joints only: the
+    tilt adds no platform-side constraint, DESIGN.md §4 clarification)."""
     axes = []
     for b, p in zip(geom.base_joints, geom.platform_joints, strict=True):
         leg = np.array([0.0, 0.0, geom.home_z]) + p - b
         h = leg[:2] / np.hypot(*leg[:2])
         t = np.radians(tilt_deg)
         axes.append([np.sin(t) * h[0], np.sin(t) * h[1], np.cos(t)])
-    return geom.replace(base_axes=np.array(axes), platform_axes=np.array(axes))
+    return geom.replace(base_axes=np.array(axes), platform_inclination=False)
 
 
 def _limits_recording(geom: Geometry, case: Case):

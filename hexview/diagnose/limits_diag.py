@@ -289,6 +289,7 @@ def analyse_limits_arrays(geom: Geometry, axes: np.ndarray, dirs: np.ndarray, va
                  "fitted_jointly_with": [x for x in selected["names"] if x != nm],
                  "indistinguishable_from": [
                      {"effects": t["names"], "params": {n_: p for n_, p in t["effects"]},
+                      "chi2": float(t["chi2"]),
                       "delta_bic_vs_selected": float(t["bic"] - best["bic"])} for t in ties]}))
 
     def rms(x, m):

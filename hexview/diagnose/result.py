@@ -45,14 +45,20 @@ class Finding:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict:
+        # DESIGN.md §4: an unmodelled term carries its channel and covariate at top level;
+        # named effects say which channel saw them there too
+        top = {k: self.extra[k] for k in ("channel", "covariate") if k in self.extra}
+        evidence = {k: v for k, v in self.extra.items() if k not in top}
         return _clean({
-            "name": self.name, "legs": self.legs, "joints": self.joints, "params": self.params,
-            "uncertainty": self.uncertainty, "explanation": self.explanation,
-            "evidence": {"delta_bic": self.delta_bic, **self.extra},
+            "name": self.name, **top, "legs": self.legs, "joints": self.joints,
+            "params": self.params, "uncertainty": self.uncertainty,
+            "explanation": self.explanation,
+            "evidence": {"delta_bic": self.delta_bic, **evidence},
         })
 
     def spec(self) -> EffectSpec:
-        return EffectSpec(self.name, dict(self.params), dict(self.uncertainty))
+        params = {k: v for k, v in self.params.items() if isinstance(v, int | float)}
+        return EffectSpec(self.name, params, dict(self.uncertainty))
 
 
 @dataclass
@@ -112,7 +118,7 @@ class Diagnosis:
 
     def effect_specs(self) -> list[EffectSpec]:
         """The augmented model: the selected effects as :class:`EffectSpec` objects."""
-        return [f.spec() for f in self.effects]
+        return [f.spec() for f in self.effects if f.name != "unmodelled"]
 
     def save_effects(self, path: str | Path) -> Path:
         """Save the augmented model as an effects TOML (readable by the simulator/viewer)."""

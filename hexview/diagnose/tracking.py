@@ -20,9 +20,12 @@ from scipy.optimize import least_squares
 from hexview.diagnose.effects import (
     EFFECTS,
     first_order_lag,
+    friction_response,
+    loop_disturbance_impulse,
     mode_displacement,
     play,
 )
+from hexview.diagnose.honesty import MIN_SHARE, explained_fraction, material, verdict
 from hexview.diagnose.noise import (
     autocorr_inflation,
     detect_quantum,
@@ -117,9 +120,14 @@ class TrackingModel:
     #: (the DESIGN.md first-order statement itself, x = u − tau·u̇); they agree on ramps and
     #: differ by ≈ tau²·ü, which matters at millisecond lags
     lag_form: str = "first_order"
+    #: Coulomb friction per leg as a drive deceleration, mm/s² (0 = none)
+    friction: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    #: ``servo_loop``: fitted (kp, kv) of the real loop, 1/s (None = the nominal loop)
+    gains: tuple[float, float] | None = None
 
     def copy(self) -> TrackingModel:
-        return TrackingModel(self.tau, self.mode, self.backlash.copy(), self.lag_form)
+        return TrackingModel(self.tau, self.mode, self.backlash.copy(), self.lag_form,
+                             self.friction.copy(), self.gains)
 
     def drive(self, u: np.ndarray, dt: float) -> np.ndarray:
         """The lagged drive ``x`` for the baseline response ``u`` (columns as given)."""
@@ -147,28 +155,76 @@ class TrackingModel:
 
 def _terms(m: TrackingModel) -> list[str]:
     out = []
+    if m.gains is not None:
+        out.append("servo_loop")
     if m.tau > 0:
         out.append("servo_lag")
     if m.mode is not None:
         out.append("resonance")
     out += [f"backlash:L{i + 1}" for i in range(6) if m.backlash[i] > 0]
+    out += [f"friction:L{i + 1}" for i in range(6) if m.friction[i] > 0]
     return out
 
 
 def _n_params(terms: list[str]) -> int:
-    return sum(3 if t == "resonance" else 1 for t in terms)
+    return sum({"resonance": 3, "servo_loop": 2}.get(t, 1) for t in terms)
 
 
 class _Fitter:
+    """Residuals of tracking models; ``cmd`` and the servo parameters are given when the
+    baseline is hexview's nominal loop, which makes ``servo_loop`` and ``coulomb_friction``
+    (both defined through that loop's structure) available."""
+
     def __init__(self, u: np.ndarray, r: np.ndarray, sig: np.ndarray, dt: float,
-                 mask: np.ndarray | None = None) -> None:
+                 mask: np.ndarray | None = None, cmd: np.ndarray | None = None,
+                 servo: object | None = None) -> None:
         self.u, self.r, self.sig, self.dt = u, r, sig, dt
         self.mask = np.ones(u.shape[0], bool) if mask is None else mask
+        self.cmd, self.servo = cmd, servo
+        self._base: dict = {}
+        self._fric: dict = {}
+
+    @property
+    def loop_known(self) -> bool:
+        return self.cmd is not None and self.servo is not None
+
+    def baseline(self, gains: tuple[float, float] | None) -> np.ndarray:
+        """The servo response to the command with the nominal or fitted gains."""
+        if gains is None or not self.loop_known:
+            return self.u
+        key = (round(gains[0], 9), round(gains[1], 9))
+        if key not in self._base:
+            from hexview.sim import ideal_servo_response
+
+            if len(self._base) > 64:
+                self._base.clear()
+            p = self.servo.replace(kp=gains[0], kv=gains[1])  # type: ignore[attr-defined]
+            self._base[key] = np.asarray(ideal_servo_response(self.cmd, 1.0 / self.dt, p))
+        return self._base[key]
+
+    def friction_unit(self, gains: tuple[float, float] | None) -> np.ndarray:
+        """Following error per mm/s² of Coulomb friction on each leg (n, 6)."""
+        key = None if gains is None else (round(gains[0], 6), round(gains[1], 6))
+        if key not in self._fric:
+            p = self.servo
+            kp, kv = gains if gains is not None else (p.kp, p.kv)  # type: ignore[attr-defined]
+            h = loop_disturbance_impulse(kp, kv, p.ki, self.dt)  # type: ignore[attr-defined]
+            v = np.gradient(self.baseline(gains), self.dt, axis=0)
+            self._fric[key] = friction_response(v, h)
+        return self._fric[key]
+
+    def predicted(self, m: TrackingModel, idx: list[int]) -> np.ndarray:
+        """Predicted measured legs minus the nominal baseline, for the columns ``idx``."""
+        base = self.baseline(m.gains)
+        pred = m.response(base, self.dt, idx) - self.u[:, idx]
+        if self.loop_known and np.any(m.friction[idx] > 0):
+            pred = pred + self.friction_unit(m.gains)[:, idx] * m.friction[idx]
+        return pred
 
     def z(self, m: TrackingModel, legs: list[int] | None = None) -> np.ndarray:
         idx = list(range(6)) if legs is None else legs
-        pred = m.response(self.u, self.dt, idx) - self.u[:, idx]
-        return ((self.r[:, idx] - pred) / self.sig[idx])[self.mask]
+        pred = self.predicted(m, idx)
+        return ((self.r[:, idx] - pred) / self.sig[:, idx])[self.mask]
 
     def rss(self, m: TrackingModel) -> float:
         return float(np.sum(self.z(m) ** 2))
@@ -177,11 +233,17 @@ class _Fitter:
     def fit(self, m: TrackingModel, terms: list[str]) -> TrackingModel:
         """Least-squares fit of the given terms' parameters, the others held fixed."""
         legs = None
-        if all(t.startswith("backlash:") for t in terms):
-            legs = sorted(int(t[-1]) - 1 for t in terms)
+        if all(t.startswith(("backlash:", "friction:")) for t in terms):
+            legs = sorted({int(t[-1]) - 1 for t in terms})
         x0, lo, hi = [], [], []
         for t in terms:
-            if t == "servo_lag":
+            if t == "servo_loop":
+                kp, kv = m.gains if m.gains is not None else (self.servo.kp, self.servo.kv)
+                x0 += [kp, kv]; lo += [1.0, 5.0]; hi += [1000.0, 5000.0]  # noqa: E702
+            elif t.startswith("friction:"):
+                x0.append(max(m.friction[int(t[-1]) - 1], 1e-3)); lo.append(0.0)  # noqa: E702
+                hi.append(1e5)
+            elif t == "servo_lag":
                 x0.append(max(m.tau, 1e-4)); lo.append(0.0); hi.append(2.0)  # noqa: E702
             elif t == "resonance":
                 f, z, g = m.mode if m.mode is not None else (20.0, 0.1, 1.0)
@@ -196,7 +258,11 @@ class _Fitter:
             mm = m.copy()
             k = 0
             for t in terms:
-                if t == "servo_lag":
+                if t == "servo_loop":
+                    mm.gains = (float(x[k]), float(x[k + 1])); k += 2  # noqa: E702
+                elif t.startswith("friction:"):
+                    mm.friction[int(t[-1]) - 1] = float(x[k]); k += 1  # noqa: E702
+                elif t == "servo_lag":
                     mm.tau = float(x[k]); k += 1  # noqa: E702
                 elif t == "resonance":
                     mm.mode = (float(x[k]), float(x[k + 1]), float(x[k + 2])); k += 3  # noqa: E702
@@ -213,19 +279,37 @@ class _Fitter:
     def initial(self, m: TrackingModel, term: str) -> TrackingModel:
         """A good starting point for a new term (linear regressions / a coarse grid)."""
         mm = m.copy()
-        base = m.response(self.u, self.dt) - self.u
+        base = self.predicted(m, list(range(6)))
         res = (self.r - base)[self.mask]
-        if term == "servo_lag":
+        if term == "servo_loop":
+            best = (np.inf, None)
+            kp0, kv0 = self.servo.kp, self.servo.kv  # type: ignore[union-attr]
+            for fp in (0.5, 0.7, 1.0, 1.4, 2.0):
+                for fv in (0.5, 0.7, 1.0, 1.4, 2.0):
+                    trial = m.copy()
+                    trial.gains = (kp0 * fp, kv0 * fv)
+                    rss = float(np.sum(self.z(trial) ** 2))
+                    if rss < best[0]:
+                        best = (rss, trial.gains)
+            mm.gains = best[1]
+        elif term.startswith("friction:"):
+            i = int(term[-1]) - 1
+            x = self.friction_unit(m.gains)[self.mask, i]
+            den = float(np.sum(x * x))
+            mm.friction[i] = float(np.clip(np.sum(res[:, i] * x) / den, 1e-3, 1e5)) \
+                if den > 0 else 1e-3
+        elif term == "servo_lag":
             v = np.gradient(self.u, self.dt, axis=0)[self.mask]
             den = np.sum(v * v)
             mm.tau = float(np.clip(-np.sum(res * v) / den, 1e-5, 1.0)) if den > 0 else 1e-3
         elif term == "resonance":
             best = (np.inf, None)
             x0 = m.drive(self.u, self.dt)
-            rw = res / self.sig
+            rw = res / self.sig[self.mask]
             for f in np.geomspace(1.0, min(300.0, 0.3 / self.dt), 16):
                 for zeta in (0.02, 0.07, 0.2, 0.5):
-                    x = mode_displacement(x0, f, zeta, 1.0, self.dt)[self.mask] / self.sig
+                    x = mode_displacement(x0, f, zeta, 1.0, self.dt)[self.mask] / \
+                        self.sig[self.mask]
                     den = np.sum(x * x)
                     if den <= 0:
                         continue
@@ -267,14 +351,17 @@ def _bic(rss: float, k: int, n: int, infl: float) -> float:
 def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.ndarray,
                             rate_hz: float | None = None, margin: float = 10.0,
                             min_gain: float = 0.01, max_terms: int = 6, folds: int = 5,
-                            screen: int = 3) -> dict:
-    """Diagnose one tracking series. Returns the pieces of a :class:`Diagnosis` as a dict.
+                            screen: int = 3, signature: bool = True) -> dict:
+    """Diagnose the encoder channel of a time series. Returns the pieces of a
+    :class:`Diagnosis` as a dict.
 
     A term is accepted when its ΔBIC (autocorrelation-corrected) is below ``-margin`` *and* it
     lowers the mean-square whitened residual by at least ``min_gain`` (a fraction of the noise
-    variance, so that sub-noise model-discretisation differences are not called physics).
-    Each round, all candidates are scored from a linearised start and only the best
-    ``screen`` are fitted fully.
+    variance, so that sub-noise model-discretisation differences are not called physics); the
+    selected set then has to pass the held-out materiality rule of
+    :mod:`hexview.diagnose.honesty`. Each round, all candidates are scored from a linearised
+    start and only the best ``screen`` are fitted fully. What is left above the noise goes to
+    the signature search (:mod:`hexview.diagnose.signature`).
     """
     t = np.asarray(t, float)
     # one row per controller tick: the sample spacing is the data; the metadata rate only has
@@ -300,9 +387,17 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     servo_src = BASELINE_WORDS[baseline]
     r = meas_legs - u
     sig, sig_info = white_noise_sigma(r, q)
+    sig_t, rest_info = _rest_noise(r, cmd_legs, sig, q, dt)
+    sig_info.update(rest_info)
     n = r.size
-    fitter = _Fitter(u, r, sig, dt)
-    z0 = r / sig
+    servo = None
+    if baseline == "hexview_nominal":
+        from hexview.sim import ServoParams
+
+        servo = ServoParams(rate_hz=1.0 / dt)
+    fitter = _Fitter(u, r, sig_t, dt, cmd=cmd_legs if servo is not None else None,
+                     servo=servo)
+    z0 = r / sig_t
     infl0 = autocorr_inflation(z0)
     noise = {"sigma_mm": sig.tolist(), "quantum_mm": q, **sig_info,
              "lag1_autocorrelation_baseline": float(np.mean(
@@ -316,6 +411,8 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     rss_cur = fitter.rss(model)
     terms: list[str] = []
     all_terms = ["servo_lag", "resonance"] + [f"backlash:L{i}" for i in range(1, 7)]
+    if fitter.loop_known:
+        all_terms += ["servo_loop"] + [f"friction:L{i}" for i in range(1, 7)]
     ranking: dict[str, float] = {}
     delta: dict[str, float] = {}
     for _ in range(max_terms):
@@ -358,38 +455,84 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         delta[best[1]] = best[0]
         model = fitter.fit(best[2], terms)
         rss_cur = fitter.rss(model)
-    cov = getattr(model, "_cov", None)
-    z1 = fitter.z(model)
-    infl_after = autocorr_inflation(z1.reshape(-1, 6))
 
-    # -- blocked cross-validation over time blocks ----------------------------------------
+    # -- blocked cross-validation and the held-out materiality rule ----------------------
     edges = np.linspace(0, len(t), folds + 1).astype(int)
-    held_before = np.zeros_like(r)
-    held_after = np.zeros_like(r)
-    cv_models = []
-    for k in range(folds):
-        mask = np.ones(len(t), bool)
-        mask[edges[k]:edges[k + 1]] = False
-        if terms:
-            fm = _Fitter(u, r, sig, dt, mask).fit(model, terms)
-        else:
-            fm = model
-        cv_models.append(fm)
+    dropped: dict[str, str] = {}
+    for _ in range(len(terms) + 1):
+        cv_models = []
+        for k in range(folds):
+            mask = np.ones(len(t), bool)
+            mask[edges[k]:edges[k + 1]] = False
+            if terms:
+                cv_models.append(_Fitter(u, r, sig_t, dt, mask, fitter.cmd, fitter.servo)
+                                 .fit(model, terms))
+            else:
+                cv_models.append(model)
+        held_z = _heldout_z(fitter, cv_models, edges)
+        held_all = float(np.sum(held_z ** 2))
+        infl_h = autocorr_inflation(held_z)
+        worst = None
+        for term in terms:
+            g_h = _robust_gain(_heldout_z(fitter, [_without(m_, term) for m_ in cv_models],
+                                          edges), held_z, edges)
+            ok, share = material(g_h, held_all - n, infl_h, margin)
+            why = None
+            if not ok:
+                why = f"held-out gain {g_h:.3g} (χ² units) is not significant"
+            elif share < MIN_SHARE:
+                why = f"removes only {100 * share:.1f} % of the excess left on held-out data"
+            if why and (worst is None or share < worst[0]):
+                worst = (share, term, why)
+        if worst is None:
+            break
+        terms.remove(worst[1])
+        dropped[worst[1]] = worst[2]
+        delta.pop(worst[1], None)
+        model = fitter.fit(_without(model, worst[1]), terms) if terms else TrackingModel()
+    cov = getattr(model, "_cov", None)
+    pred_all = fitter.predicted(model, list(range(6)))
+    held_pred = np.zeros_like(r)
+    for k, fm in enumerate(cv_models):
         sl = slice(edges[k], edges[k + 1])
-        pred = fm.response(u, dt) - u
-        held_before[sl] = r[sl]
-        held_after[sl] = (r - pred)[sl]
-    pred_all = model.response(u, dt) - u
+        held_pred[sl] = fitter.predicted(fm, list(range(6)))[sl]
     after = r - pred_all
+    held_after = r - held_pred
+    held_before = r
+
+    # -- signature search on what is left -----------------------------------------------
+    z_after = after / sig_t
+    infl_left = autocorr_inflation(z_after)
+    unmodelled = []
+    if signature and excess_z(z_after, infl_left) > 5.0 and np.mean(z_after ** 2) > 1.02:
+        from hexview.diagnose.signature import prediction_mm, search, tracking_candidates
+
+        cands = tracking_candidates(t, fitter.baseline(model.gains), dt)
+        unmodelled, _ = search(z_after, cands, lambda x: x / sig_t, margin=margin, folds=folds,
+                               noise_inflation=infl0)
+        if unmodelled:
+            after = after - prediction_mm(unmodelled, len(t))
+            held_after = held_after - prediction_mm(unmodelled, len(t), folds)
+    z1 = after / sig_t
+    infl_after = autocorr_inflation(z1)
 
     # -- findings --------------------------------------------------------------------------
     findings: list[Finding] = []
     unc = _param_uncertainty(model, terms, cov)
+    enc = {"channel": "encoders"}
+    if "servo_loop" in terms:
+        kp, kv = model.gains
+        uu = unc.get("servo_loop", [np.nan, np.nan])
+        findings.append(Finding("servo_loop", {"kp_per_s": kp, "kv_per_s": kv},
+                                {"kp_per_s": uu[0], "kv_per_s": uu[1]}, [1, 2, 3, 4, 5, 6], [],
+                                EFFECTS["servo_loop"].explanation, delta["servo_loop"],
+                                {**enc, "nominal": {"kp_per_s": servo.kp, "kv_per_s": servo.kv},
+                                 "position_bandwidth_hz": kp / (2 * np.pi)}))
     if "servo_lag" in terms:
         findings.append(Finding("servo_lag", {"tau_s": model.tau},
                                 {"tau_s": unc.get("servo_lag", [np.nan])[0]}, [1, 2, 3, 4, 5, 6],
                                 [], EFFECTS["servo_lag"].explanation, delta["servo_lag"],
-                                {"lag_form": model.lag_form}))
+                                {**enc, "lag_form": model.lag_form}))
     if "resonance" in terms:
         f, zeta, g = model.mode
         u3 = unc.get("resonance", [np.nan] * 3)
@@ -397,26 +540,36 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
                                               "gain": g},
                                 {"frequency_hz": u3[0], "damping_ratio": u3[1], "gain": u3[2]},
                                 [1, 2, 3, 4, 5, 6], [], EFFECTS["resonance"].explanation,
-                                delta["resonance"], _mode_identifiability(f, zeta, u3[0])))
-    bl = [x for x in terms if x.startswith("backlash:")]
-    if bl:
-        legs = sorted(int(x[-1]) for x in bl)
-        findings.append(Finding(
-            "backlash", {f"L{i}": float(model.backlash[i - 1]) for i in legs},
-            {f"L{i}": unc.get(f"backlash:L{i}", [np.nan])[0] for i in legs}, legs, [],
-            EFFECTS["backlash"].explanation, float(sum(delta[x] for x in bl)),
-            {"delta_bic_per_leg": {f"L{x[-1]}": delta[x] for x in bl}}))
+                                delta["resonance"], {**enc, **_mode_identifiability(f, zeta,
+                                                                                   u3[0])}))
+    for prefix, name, arr in (("backlash:", "backlash", model.backlash),
+                              ("friction:", "coulomb_friction", model.friction)):
+        sel = [x for x in terms if x.startswith(prefix)]
+        if sel:
+            legs = sorted(int(x[-1]) for x in sel)
+            findings.append(Finding(
+                name, {f"L{i}": float(arr[i - 1]) for i in legs},
+                {f"L{i}": unc.get(f"{prefix}L{i}", [np.nan])[0] for i in legs}, legs, [],
+                EFFECTS[name].explanation, float(sum(delta[x] for x in sel)),
+                {**enc, "delta_bic_per_leg": {f"L{x[-1]}": delta[x] for x in sel}}))
+    from hexview.diagnose.external import _label, _unmodelled_finding
 
-    # -- localisation ----------------------------------------------------------------------
+    for tm in unmodelled:
+        findings.append(_unmodelled_finding(tm, "encoders"))
+
+    # -- localisation and the verdict ----------------------------------------------------
     loc_thresh = 5.0
     leg_ex = [excess_z(z0[:, i], autocorr_inflation(z0[:, i])) for i in range(6)]
     # significant (5σ with autocorrelation) *and* material (≥ 20 % excess variance)
     flagged = [i + 1 for i in range(6)
                if leg_ex[i] > loc_thresh and np.mean(z0[:, i] ** 2) > 1.2]
-    effect_legs = sorted({leg for f in findings for leg in f.legs if f.name == "backlash"})
-    if findings and any(f.name != "backlash" for f in findings):
+    effect_legs = sorted({leg for f in findings for leg in f.legs
+                          if f.name in ("backlash", "coulomb_friction", "unmodelled")})
+    if any(f.name not in ("backlash", "coulomb_friction", "unmodelled") for f in findings):
         effect_legs = [1, 2, 3, 4, 5, 6]
     legs_out = sorted(set(flagged) | set(effect_legs)) if findings else flagged
+    total_ex = excess_z(z0, infl0)
+    left_ex = excess_z(z1, infl_after)
     detected = bool(findings) or bool(flagged)
     cols = [i - 1 for i in legs_out] or list(range(6))
     windows = excess_windows(t, z0[:, cols], max(20, len(t) // 100), 5.0) if detected else []
@@ -430,6 +583,12 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     channels = [f"meas_L{i}" for i in legs_out]
     rms_b = float(np.sqrt(np.mean(r ** 2)))
     rms_a = float(np.sqrt(np.mean(after ** 2)))
+    # per time block, then the median: one block where an undetermined term refits to another
+    # optimum does not decide the verdict (see _robust_gain)
+    zh = held_after / sig_t
+    frac = float(np.median([explained_fraction(float(np.sum(z0[a:b] ** 2)),
+                                               float(np.sum(zh[a:b] ** 2)), zh[a:b].size)
+                            for a, b in zip(edges[:-1], edges[1:], strict=True)]))
     others = [k for k in base_ev["delta_bic"] if k != baseline]
     if others:
         dmin = min(base_ev["delta_bic_autocorr_corrected"][k] for k in others)
@@ -444,33 +603,123 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
                    f"(σ ≈ {1e6 * np.mean(sig):.0f} nm per leg, encoder step {q * 1e6:.0f} nm); "
                    "no effect is needed.")
     else:
-        names = ", ".join(f.name + (f" on legs {f.legs}" if f.name == "backlash" else "")
-                          for f in findings) or "none of the library's effects"
+        names = ", ".join(_label(f) for f in findings)
+        remainder = _remainder_words(left_ex, t, z1, legs_out)
         summary = (f"Following error above the noise floor on {', '.join(channels)} "
-                   f"(RMS {rms_b * 1e6:.1f} nm vs σ ≈ {1e6 * np.mean(sig):.1f} nm); "
-                   f"explained by {names}; RMS after {rms_a * 1e6:.1f} nm.")
+                   f"(RMS {rms_b * 1e6:.1f} nm vs σ ≈ {1e6 * np.mean(sig):.1f} nm, "
+                   f"{total_ex:.1f} σ); {verdict(frac, names, remainder)}; RMS after "
+                   f"{rms_a * 1e6:.1f} nm.")
     summary = f"{summary} {base_words}"
     mismatch = {"detected": detected, "channels": channels, "legs": legs_out,
                 "time_windows": windows, "summary": summary,
                 "excess_sigma_per_leg": dict(zip(LEGS, leg_ex, strict=True)),
+                "excess_sigma": total_ex, "excess_sigma_after": left_ex,
+                "explained_fraction_heldout": frac,
                 "motion_directions": directions}
     fit = _fit_block(r, after, held_before, held_after, "mm")
+    fit["channel"] = "encoders"
     fit["inflation_after"] = infl_after
     unident = [{"name": n_, "reason": "static geometry/leg effects do not change the encoder-"
-                "measured following error: the loop closes on the encoders (needs a survey with "
-                "external pose measurements)"}
+                "measured following error: the loop closes on the encoders (needs external "
+                "pose measurements: ext_* columns)"}
                for n_ in ("leg_offset", "leg_scale", "joint_position", "compliance",
                           "thermal_drift")]
+    if not fitter.loop_known:
+        unident.append({"name": "servo_loop, coulomb_friction", "reason": "the servo baseline "
+                        "is ideal tracking: the loop's structure is unknown, so its gains and "
+                        "its response to friction are not modelled"})
     unident.append({"name": "joint_mount_tilt",
                     "reason": "joint angle limits only show in a limits recording"})
-    cands = [{"name": k, "best_delta_bic": v_, "selected": k in terms}
+    cands = [{"name": k, "best_delta_bic": v_, "selected": k in terms,
+              **({"dropped": dropped[k]} if k in dropped else {})}
              for k, v_ in sorted(ranking.items(), key=lambda kv: kv[1])]
     return dict(mismatch=mismatch, findings=findings, fit=fit, unidentifiable=unident,
                 candidates=cands, noise=noise,
                 extras={"servo_baseline": baseline, "servo_baseline_evidence": base_ev},
                 plot_data={"t": t, "before": r, "after": after, "held_after": held_after,
                            "sigma": sig, "windows": windows, "channels": list(LEGS),
-                           "units": "mm"})
+                           "units": "mm"},
+                stats={"n_obs": n, "inflation": infl0, "explained_fraction": frac,
+                       "excess_sigma": total_ex, "excess_sigma_after": left_ex})
+
+
+def _rest_noise(r: np.ndarray, cmd: np.ndarray, sig: np.ndarray, q: float, dt: float,
+                hold_s: float = 0.05) -> tuple[np.ndarray, dict]:
+    """Per-sample noise σ (n, 6). A loop that closes on a quantised encoder comes to rest
+    anywhere within about one count of its target (its integrator acts only on a nonzero
+    quantised error), so at rest the residual against the unquantised nominal response is a
+    slowly varying dead-band error of up to ±q, not white noise of q/√12. Where a leg's
+    command has not changed for ``hold_s``, σ is that of a uniform error on ±q, q/√3 (or
+    the rest samples' own first-difference noise if larger)."""
+    n = r.shape[0]
+    sig_t = np.broadcast_to(sig, r.shape).copy()
+    moving = np.vstack([np.zeros((1, 6), bool), np.abs(np.diff(cmd, axis=0)) > 0])
+    w = max(1, int(round(hold_s / dt)))
+    # rest: no command change within the last w ticks
+    csum = np.cumsum(np.vstack([np.zeros((1, 6)), moving.astype(float)]), axis=0)
+    recent = csum[1:] - csum[np.maximum(np.arange(1, n + 1) - w, 0)]
+    rest = recent == 0
+    info = {"sigma_at_rest_mm": [None] * 6, "rest_fraction": rest.mean(axis=0).tolist()}
+    for i in range(6):
+        if rest[:, i].sum() < 200:
+            continue
+        # first differences inside rest segments: a toggle between counts counts, a constant
+        # offset held at rest does not
+        both = rest[1:, i] & rest[:-1, i]
+        d1 = np.diff(r[:, i])[both]
+        if d1.size < 100:
+            continue
+        s_rest = max(float(np.sqrt(np.mean(d1 * d1) / 2.0)), q / np.sqrt(3.0), sig[i])
+        sig_t[rest[:, i], i] = s_rest
+        info["sigma_at_rest_mm"][i] = s_rest
+    return sig_t, info
+
+
+def _without(m: TrackingModel, term: str) -> TrackingModel:
+    """A copy of ``m`` with one term removed (its parameters set to 'absent')."""
+    mm = m.copy()
+    if term == "servo_loop":
+        mm.gains = None
+    elif term == "servo_lag":
+        mm.tau = 0.0
+    elif term == "resonance":
+        mm.mode = None
+    elif term.startswith("backlash:"):
+        mm.backlash[int(term[-1]) - 1] = 0.0
+    elif term.startswith("friction:"):
+        mm.friction[int(term[-1]) - 1] = 0.0
+    return mm
+
+
+def _robust_gain(z_without: np.ndarray, z_with: np.ndarray, edges: np.ndarray) -> float:
+    """Held-out χ² a term removes: the median over folds of its per-fold gain, times the
+    number of folds. A term whose parameters the data do not determine (a quasi-static mode)
+    can refit to another optimum on one fold and ring there; the median keeps that one fold
+    from deciding, while a term that does not generalise loses on most folds."""
+    g = [float(np.sum(z_without[a:b] ** 2) - np.sum(z_with[a:b] ** 2))
+         for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    return float(np.median(g) * len(g))
+
+
+def _heldout_z(fitter: _Fitter, models: list[TrackingModel], edges: np.ndarray) -> np.ndarray:
+    """Whitened residual of each time block under the model fitted without it."""
+    out = np.empty_like(fitter.r)
+    for k, m in enumerate(models):
+        sl = slice(edges[k], edges[k + 1])
+        out[sl] = (fitter.r[sl] - fitter.predicted(m, list(range(6)))[sl]) / fitter.sig[sl]
+    return out
+
+
+def _remainder_words(left_ex: float, t: np.ndarray, z: np.ndarray, legs: list[int]) -> str:
+    """Where the residual left above the noise sits, in words (or that none is left)."""
+    if left_ex <= 5.0:
+        return "what remains is at the noise floor"
+    per_leg = np.mean(z ** 2, axis=0) - 1.0
+    hot = [int(i) + 1 for i in np.argsort(per_leg)[::-1] if per_leg[i] > 0.2][:3] or legs
+    wins = excess_windows(t, z, max(20, len(t) // 100), 5.0, max_windows=3)
+    where = f" in {', '.join(f'{a:.3g}–{b:.3g} s' for a, b in wins)}" if wins else ""
+    return (f"a residual of {left_ex:.1f} σ remains unexplained, mostly on legs {hot}{where} "
+            "(no covariate of the signature library explains it)")
 
 
 def _param_uncertainty(model: TrackingModel, terms: list[str], cov) -> dict[str, list[float]]:
@@ -480,7 +729,7 @@ def _param_uncertainty(model: TrackingModel, terms: list[str], cov) -> dict[str,
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     k = 0
     for t in terms:
-        w = 3 if t == "resonance" else 1
+        w = {"resonance": 3, "servo_loop": 2}.get(t, 1)
         out[t] = sd[k:k + w].tolist()
         k += w
     return out

@@ -4,8 +4,9 @@ The controller works with the NOMINAL geometry (with ``pivot_offset``, with the 
 about the shifted pivot). The real machine turns the encoder-path leg length ``L_enc`` (mm, from
 :class:`hexview.sim.servo.ServoSim`) into the real joint-to-joint length, in this order::
 
-    L_a = L_home + (1 + leg_scale·1e-6) · (L_enc − L_home)      # L_home: nominal home length
-    L_b = L_a + leg_offset
+    L_h = play(L_enc, approach_hysteresis)                       # lost motion outside the loop
+    L_a = L_home + (1 + leg_scale·1e-6) · (L_h − L_home)        # L_home: nominal home length
+    L_b = L_a + leg_offset + A·cos(2π (L_h − L_home)/period + φ) # cyclic_error
     L_c = L_b · (1 + strain · (1 − exp(−t / tau_s)))             # thermal_drift
     L_real = L_c + f / k · 1e-3                                  # compliance, f in N, k in N/µm
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from hexview.effects_file import EffectSpec
@@ -27,6 +29,7 @@ from hexview.sim.servo import DynamicEffects
 
 __all__ = [
     "G",
+    "Hysteresis",
     "NOT_SIMULATED",
     "StaticEffects",
     "controller_geometry",
@@ -55,6 +58,8 @@ class StaticEffects:
     stiffness_N_per_um : float, N/µm (inf = rigid)
     base_shift, platform_shift : (6, 3) mm, in the base / platform frame
     pivot_offset : (3,) mm, in the platform frame
+    hysteresis_mm : (6,) mm, ``approach_hysteresis`` full width (play on the encoder path)
+    cyclic_period_mm : float, mm; cyclic_amp_mm, cyclic_phase_deg : (6,) ``cyclic_error``
     """
 
     leg_offset: np.ndarray = field(default_factory=lambda: np.zeros(6))
@@ -65,6 +70,10 @@ class StaticEffects:
     base_shift: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
     platform_shift: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
     pivot_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    hysteresis_mm: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    cyclic_period_mm: float = 1.0
+    cyclic_amp_mm: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    cyclic_phase_deg: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @property
     def has_compliance(self) -> bool:
@@ -85,12 +94,18 @@ _KEYS = {
     "thermal_drift": ("strain", "tau_s"),
     "joint_mount_tilt": ("tilt_deg",),
     "pivot_offset": ("dx_mm", "dy_mm", "dz_mm"),
+    "coulomb_friction": _LEG_KEYS,
+    "servo_loop": ("kp_per_s", "kv_per_s"),
+    "approach_hysteresis": _LEG_KEYS,
+    "cyclic_error": ("period_mm", *_LEG_KEYS, *(f"{k}_phase_deg" for k in _LEG_KEYS)),
 }
 _REQUIRED = {
     "compliance": ("stiffness_N_per_um",),
     "servo_lag": ("tau_s",),
     "resonance": ("frequency_hz", "damping_ratio"),
     "thermal_drift": ("strain", "tau_s"),
+    "servo_loop": ("kp_per_s", "kv_per_s"),
+    "cyclic_error": ("period_mm",),
 }
 
 
@@ -114,8 +129,10 @@ def parse_effects(effects: Iterable[EffectSpec]) -> tuple[DynamicEffects, Static
         Unknown effect names or parameter keys, missing or non-physical values (the message
         names the effect and the key). The same effect given twice adds up where additive.
     """
-    dyn: dict = {"backlash_mm": np.zeros(6)}
+    dyn: dict = {"backlash_mm": np.zeros(6), "friction_mm_s2": np.zeros(6)}
     st: dict = {"leg_offset": np.zeros(6), "leg_scale_ppm": np.zeros(6),
+                "hysteresis_mm": np.zeros(6), "cyclic_amp_mm": np.zeros(6),
+                "cyclic_phase_deg": np.zeros(6),
                 "base_shift": np.zeros((6, 3)), "platform_shift": np.zeros((6, 3)),
                 "pivot_offset": np.zeros(3)}
     ignored: list[str] = []
@@ -164,6 +181,26 @@ def parse_effects(effects: Iterable[EffectSpec]) -> tuple[DynamicEffects, Static
                 raise ValueError("effect 'thermal_drift': tau_s must be > 0")
             st["thermal_strain"] = p["strain"]
             st["thermal_tau_s"] = p["tau_s"]
+        elif e.name == "coulomb_friction":
+            f = _legs(p)
+            if (f < 0).any():
+                raise ValueError("effect 'coulomb_friction': frictions must be ≥ 0 mm/s²")
+            dyn["friction_mm_s2"] = dyn["friction_mm_s2"] + f
+        elif e.name == "servo_loop":
+            if p["kp_per_s"] <= 0 or p["kv_per_s"] <= 0:
+                raise ValueError("effect 'servo_loop': kp_per_s and kv_per_s must be > 0")
+            dyn["loop_gains"] = (float(p["kp_per_s"]), float(p["kv_per_s"]))
+        elif e.name == "approach_hysteresis":
+            w = _legs(p)
+            if (w < 0).any():
+                raise ValueError("effect 'approach_hysteresis': widths must be ≥ 0 mm")
+            st["hysteresis_mm"] = st["hysteresis_mm"] + w
+        elif e.name == "cyclic_error":
+            if p["period_mm"] <= 0:
+                raise ValueError("effect 'cyclic_error': period_mm must be > 0")
+            st["cyclic_period_mm"] = float(p["period_mm"])
+            st["cyclic_amp_mm"] = _legs(p)
+            st["cyclic_phase_deg"] = np.array([p.get(f"{k}_phase_deg", 0.0) for k in _LEG_KEYS])
         elif e.name == "pivot_offset":
             st["pivot_offset"] = st["pivot_offset"] + np.array(
                 [p.get("dx_mm", 0.0), p.get("dy_mm", 0.0), p.get("dz_mm", 0.0)])
@@ -241,6 +278,7 @@ def real_leg_lengths(
     Parameters
     ----------
     l_enc : (n, 6) mm
+        Encoder-path lengths, after ``approach_hysteresis`` (:class:`Hysteresis`) if any.
     t : (n,) s
     static : StaticEffects
     home_lengths : (6,) mm — the nominal home lengths (``geom.home_lengths``)
@@ -249,6 +287,9 @@ def real_leg_lengths(
     l_enc = np.asarray(l_enc, dtype=float)
     out = home_lengths + (1.0 + static.leg_scale_ppm * 1e-6) * (l_enc - home_lengths)
     out = out + static.leg_offset
+    if static.cyclic_amp_mm.any():
+        ph = 2 * np.pi * (l_enc - home_lengths) / static.cyclic_period_mm
+        out = out + static.cyclic_amp_mm * np.cos(ph + np.radians(static.cyclic_phase_deg))
     if static.thermal_strain:
         growth = static.thermal_strain * (1.0 - np.exp(-np.asarray(t) / static.thermal_tau_s))
         out = out * (1.0 + growth[:, None])
@@ -257,3 +298,34 @@ def real_leg_lengths(
             raise ValueError("compliance needs the leg forces")
         out = out + forces / static.stiffness_N_per_um * 1e-3
     return out
+
+
+class Hysteresis:
+    """``approach_hysteresis``: a play operator of full width w per leg between the encoder
+    path and the real leg, with its state kept across blocks (the real leg is dragged when
+    ``|L_enc − L_h| > w/2``; it starts centred)."""
+
+    def __init__(self, width_mm: np.ndarray) -> None:
+        self.half = np.asarray(width_mm, float) / 2.0
+        self.state: np.ndarray | None = None
+
+    def __call__(self, l_enc: np.ndarray) -> np.ndarray:
+        l_enc = np.asarray(l_enc, float)
+        if not self.half.any():
+            return l_enc
+        out = np.empty_like(l_enc)
+        y = l_enc[0].copy() if self.state is None else self.state.copy()
+        _play_kernel(np.ascontiguousarray(l_enc), self.half, y, out)
+        self.state = y
+        return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _play_kernel(x, half, y, out):  # pragma: no cover - compiled
+    for k in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            if y[i] < x[k, i] - half[i]:
+                y[i] = x[k, i] - half[i]
+            elif y[i] > x[k, i] + half[i]:
+                y[i] = x[k, i] + half[i]
+            out[k, i] = y[i]

@@ -124,6 +124,10 @@ class DynamicEffects:
     resonance_gain : float
         Scale of the drive acceleration that excites the mode (extension; 1 = the mode's
         relative displacement under base acceleration).
+    friction_mm_s2 : (6,) array, mm/s²
+        ``coulomb_friction`` per leg, as the deceleration it gives the drive: a moving drive
+        is decelerated by it against its velocity; a drive at rest sticks until the loop's
+        command exceeds it (stiction equal to the sliding friction).
     """
 
     lag_tau_s: float = 0.0
@@ -131,6 +135,9 @@ class DynamicEffects:
     resonance_hz: float = 0.0
     resonance_zeta: float = 0.02
     resonance_gain: float = 1.0
+    friction_mm_s2: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    #: ``servo_loop``: the real loop's (kp, kv) in 1/s, replacing the nominal gains
+    loop_gains: tuple[float, float] | None = None
 
 
 def _mode_matrices(freq_hz: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -153,7 +160,8 @@ _X, _V, _I, _Y, _Q, _QD, _R, _VFF, _NS = 0, 1, 2, 3, 4, 5, 6, 7, 8
 
 
 @numba.njit(cache=True, nogil=True)
-def _servo_kernel(cmd, state, p, lmin, lmax, half_bl, ad, bd, meas, leg, drive):  # pragma: no cover
+def _servo_kernel(cmd, state, p, lmin, lmax, half_bl, ad, bd, fric, meas, leg,
+                  drive):  # pragma: no cover
     dt, kp, kv, ki, vff, aff, vmax, amax, q, alpha, rgain, hs = (
         p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11])
     dt2 = 0.5 * dt * dt
@@ -189,8 +197,25 @@ def _servo_kernel(cmd, state, p, lmin, lmax, half_bl, ad, bd, meas, leg, drive):
                 u = amax
             elif u < -amax:
                 u = -amax
-            x = s[_X] + s[_V] * dt + u * dt2
-            v = s[_V] + u * dt
+            fr = fric[i]
+            a_net = u
+            if fr > 0.0:
+                if s[_V] > 0.0:
+                    a_net = u - fr
+                elif s[_V] < 0.0:
+                    a_net = u + fr
+                elif u > fr:  # at rest: sticks until the drive force beats the friction
+                    a_net = u - fr
+                elif u < -fr:
+                    a_net = u + fr
+                else:
+                    a_net = 0.0
+            x = s[_X] + s[_V] * dt + a_net * dt2
+            v = s[_V] + a_net * dt
+            if fr > 0.0 and s[_V] != 0.0 and v * s[_V] < 0.0:
+                # friction cannot reverse the motion: the drive stops within the tick
+                x = s[_X] - 0.5 * s[_V] * s[_V] / a_net
+                v = 0.0
             lo, hi = lmin[i] - hs, lmax[i] + hs
             if x < lo:
                 x, v = lo, 0.0
@@ -238,6 +263,9 @@ class ServoSim:
     ) -> None:
         self.params = params or ServoParams()
         self.effects = effects or DynamicEffects()
+        if self.effects.loop_gains is not None:
+            kp, kv = self.effects.loop_gains
+            self.params = self.params.replace(kp=float(kp), kv=float(kv))
         p, e = self.params, self.effects
         if p.rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
@@ -249,6 +277,8 @@ class ServoSim:
         self._half_bl = np.ascontiguousarray(np.broadcast_to(
             np.asarray(e.backlash_mm, float), (6,))) / 2.0
         self._ad, self._bd = _mode_matrices(e.resonance_hz, e.resonance_zeta, p.dt)
+        self._fric = np.ascontiguousarray(np.broadcast_to(
+            np.asarray(e.friction_mm_s2, float), (6,)))
         self._rng = np.random.default_rng(seed)
         self._seed = seed
         self.state = np.zeros((6, _NS))
@@ -289,7 +319,7 @@ class ServoSim:
         n = cmd.shape[0]
         meas, leg, drive = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
         _servo_kernel(cmd, self.state, self._p, self.lmin, self.lmax, self._half_bl,
-                      self._ad, self._bd, meas, leg, drive)
+                      self._ad, self._bd, self._fric, meas, leg, drive)
         if self.params.noise_mm > 0:
             meas += self._rng.normal(0.0, self.params.noise_mm, meas.shape)
         self.ticks += n

@@ -18,6 +18,7 @@ from hexview.geometry import Geometry
 from hexview.kinematics import forward_kinematics, leg_lengths
 from hexview.recording import CMD_LEGS, CMD_POSE, EXT_POSE, MEAS_LEGS, RecordingWriter
 from hexview.sim.physics import (
+    Hysteresis,
     controller_geometry,
     leg_forces,
     parse_effects,
@@ -140,6 +141,7 @@ class _Setup:
                             seed=int(s_servo.generate_state(1)[0]))
         self.ext_rng = np.random.default_rng(s_ext)
         self.com = np.asarray(payload_com_mm, float).reshape(3)
+        self.hysteresis = Hysteresis(self.static.hysteresis_mm)
         self.ext_noise = ext_noise
         self._fk_seed = np.zeros(6)
 
@@ -211,7 +213,8 @@ def iter_tracking(
         real_legs = np.full((n, 6), np.nan)
         if ext:
             idx = np.arange(n)[(np.arange(k0, k0 + n) % max(1, ext_every)) == 0]
-            lr, rp = s.real(s.sim.last_leg[idx], tb[idx], pb[idx], payload[idx])
+            l_h = s.hysteresis(s.sim.last_leg)  # stateful: every tick, not only ext rows
+            lr, rp = s.real(l_h[idx], tb[idx], pb[idx], payload[idx])
             real_legs[idx], real_pose[idx] = lr, rp
             fk_seed = rp[-1] if len(rp) and np.isfinite(rp[-1]).all() else fk_seed
         yield {"t": tb, "cmd_pose": pb, "cmd_legs": cb, "meas_legs": meas,
@@ -406,7 +409,8 @@ def simulate_survey(
         if s.static.has_compliance:
             forces = leg_forces(s.real_geom, np.repeat(poses[k][None], n_avg, 0), payload[k],
                                 s.com)
-        lr = real_leg_lengths(s.sim.last_leg[-n_avg:], tw, s.static, geom.home_lengths, forces)
+        l_h = s.hysteresis(s.sim.last_leg)
+        lr = real_leg_lengths(l_h[-n_avg:], tw, s.static, geom.home_lengths, forces)
         rows_t.append(t_end)
         rows_meas.append(meas[-n_avg:].mean(axis=0))
         rows_lr.append(lr.mean(axis=0))

@@ -1,0 +1,600 @@
+"""The external-pose channel: measured platform pose vs the model of the encoder-measured legs.
+
+Residual ``r = IK(nominal, ext) − meas_L`` per leg (mm), wherever a row has an external pose
+(a survey's settled poses, or a tracking recording's ext on every sample or every N-th). It is
+mapped to pose space with the inverse Jacobian and whitened with the metrology noise
+covariance (estimated from the data), so that metrology noise is the unit. Every effect this
+channel sees is linear in its parameters (compliance in 1/k, thermal drift in the strain for
+each tau of a grid, a cyclic error in its cosine and sine for a scanned period), so the
+candidates are selected from the Gram matrix of the whitened design, accumulated over row
+chunks and per time-blocked fold (:class:`hexview.diagnose.gram.FoldGram`): the selection
+costs the same whatever the recording's length.
+
+Effects the loop cannot see (DESIGN.md §4 clarification) live here: ``leg_offset``,
+``leg_scale``, ``joint_position``, ``compliance``, ``thermal_drift``, ``approach_hysteresis``
+and ``cyclic_error``. Terms are reported under the rule of :mod:`hexview.diagnose.honesty`;
+what is left above the noise goes to the signature search (:mod:`hexview.diagnose.signature`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hexview.diagnose.effects import EFFECTS, leg_forces, thermal_profile
+from hexview.diagnose.gram import FoldGram
+from hexview.diagnose.honesty import MIN_SHARE, explained_fraction, material, verdict
+from hexview.diagnose.noise import autocorr_inflation, excess_z
+from hexview.diagnose.result import Finding
+from hexview.diagnose.signature import Candidate, prediction_mm, search
+from hexview.geometry import Geometry
+from hexview.kinematics import jacobian, leg_lengths, leg_vectors, rotation_from_angles
+
+__all__ = ["analyse_external", "approach_directions"]
+
+AXES = ("x", "y", "z", "rx", "ry", "rz")
+CHUNK = 4096
+NOISE_ROWS = 6000  # rows used to estimate the metrology noise covariance
+N_PERIODS = 40
+
+
+def approach_directions(legs: np.ndarray, start: np.ndarray | None = None,
+                        min_step: float = 2e-4) -> np.ndarray:
+    """Direction (+1 / −1) of each leg's last move before each row, ``(n, 6)``.
+
+    ``legs`` are leg lengths in time order (settled rows of a survey, or the commanded legs of
+    a time series); moves smaller than ``min_step`` mm keep the previous direction. Before the
+    first move the direction is that from ``start`` (default: the first row itself, 0).
+    """
+    legs = np.asarray(legs, float)
+    prev = legs[:1] if start is None else np.asarray(start, float)[None]
+    d = np.diff(np.concatenate([prev, legs]), axis=0)
+    s = np.where(np.abs(d) >= min_step, np.sign(d), 0.0)
+    out = np.zeros_like(s)
+    last = np.zeros(legs.shape[1])
+    # forward-fill the last nonzero direction (vectorised per leg)
+    for i in range(legs.shape[1]):
+        idx = np.where(s[:, i] != 0, np.arange(len(s)), -1)
+        np.maximum.accumulate(idx, out=idx)
+        out[:, i] = np.where(idx >= 0, s[np.maximum(idx, 0), i], last[i])
+    return out
+
+
+def _leg_columns(geom: Geometry, ext: np.ndarray, meas: np.ndarray, t: np.ndarray,
+                 payload: np.ndarray, com: np.ndarray, taus: np.ndarray,
+                 dirs: np.ndarray | None, cyclic: dict[int, float], hyst_legs: set[int],
+                 loaded: bool) -> dict[str, tuple[str, str, list[str], np.ndarray]]:
+    """Leg-space columns ``∂r/∂θ`` of every candidate group for these rows (see
+    :func:`hexview.diagnose.effects.survey_columns`, which these extend). Which groups exist
+    is decided on the whole recording (``hyst_legs``, ``loaded``), not per chunk."""
+    n = ext.shape[0]
+    lv = leg_vectors(geom, ext)
+    lengths = np.linalg.norm(lv, axis=-1)
+    u = lv / lengths[..., None]
+    rot = rotation_from_angles(ext[:, 3:])
+    groups: dict[str, tuple[str, str, list[str], np.ndarray]] = {}
+    home = geom.home_lengths
+    for i in range(6):
+        leg = f"L{i + 1}"
+        col = np.zeros((n, 6, 1))
+        col[:, i, 0] = 1.0
+        groups[f"leg_offset:{leg}"] = ("leg_offset", f"leg {i + 1}", [leg], col)
+        sc = np.zeros((n, 6, 1))
+        sc[:, i, 0] = (meas[:, i] - home[i]) * 1e-6
+        groups[f"leg_scale:{leg}"] = ("leg_scale", f"leg {i + 1}", [leg], sc)
+        if dirs is not None and i in hyst_legs:
+            hy = np.zeros((n, 6, 1))
+            hy[:, i, 0] = -0.5 * dirs[:, i]  # real = encoder − w/2 after moving up
+            groups[f"approach_hysteresis:{leg}"] = ("approach_hysteresis", f"leg {i + 1}",
+                                                    [leg], hy)
+        if i in cyclic:
+            p = cyclic[i]
+            ph = 2 * np.pi * (meas[:, i] - home[i]) / p
+            cy = np.zeros((n, 6, 2))
+            cy[:, i, 0], cy[:, i, 1] = np.cos(ph), np.sin(ph)
+            groups[f"cyclic_error:{leg}"] = ("cyclic_error", f"leg {i + 1}",
+                                             [f"{leg}_cos", f"{leg}_sin"], cy)
+    for j in range(6):
+        cb = np.zeros((n, 6, 3))
+        cb[:, j, :] = u[:, j, :]
+        groups[f"joint_position:base{j + 1}"] = (
+            "joint_position", f"base joint {j + 1}", [f"base{j + 1}_d{a}" for a in "xyz"], cb)
+        cp = np.zeros((n, 6, 3))
+        cp[:, j, :] = -np.einsum("nkj,nk->nj", rot, u[:, j, :])
+        groups[f"joint_position:platform{j + 1}"] = (
+            "joint_position", f"platform joint {j + 1}",
+            [f"platform{j + 1}_d{a}" for a in "xyz"], cp)
+    if loaded:
+        f = leg_forces(geom, ext, payload, com)
+        groups["compliance"] = ("compliance", "all legs", ["compliance_um_per_N"],
+                                (f * 1e-3)[..., None])
+    for k, tau in enumerate(taus):
+        groups[f"thermal_drift:tau{k}"] = ("thermal_drift", "all legs", ["strain"],
+                                           (thermal_profile(t, tau)[:, None] * lengths)[..., None])
+    return groups
+
+
+def _scan_cyclic(r: np.ndarray, meas: np.ndarray, home: np.ndarray, n_periods: int
+                 ) -> dict[int, float]:
+    """Best period per leg of a cyclic error in the leg-space residual (offset and scale
+    removed first); legs whose travel spans less than two periods are skipped."""
+    out = {}
+    for i in range(6):
+        x = meas[:, i] - home[i]
+        span = float(np.ptp(x))
+        if span <= 0 or len(x) < 12:
+            continue
+        base = np.column_stack([np.ones_like(x), x])
+        ri = r[:, i] - base @ np.linalg.lstsq(base, r[:, i], rcond=None)[0]
+        best = (0.0, None)
+        for p in np.geomspace(max(span / 400, 2e-3), span / 2.0, n_periods):
+            a = np.column_stack([np.cos(2 * np.pi * x / p), np.sin(2 * np.pi * x / p)])
+            c = np.linalg.lstsq(a, ri, rcond=None)[0]
+            g = float(ri @ (a @ c))
+            if g > best[0]:
+                best = (g, float(p))
+        if best[1] is not None:
+            out[i] = best[1]
+    return out
+
+
+def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.ndarray,
+                     payload_kg: np.ndarray, com_mm: np.ndarray, *, margin: float = 10.0,
+                     folds: int = 5, max_groups: int = 14, directions: np.ndarray | None = None,
+                     leg_velocity: np.ndarray | None = None, signature: bool = True) -> dict:
+    """Diagnose the external-pose channel. Returns the pieces of a :class:`Diagnosis`.
+
+    Parameters
+    ----------
+    t : (n,) s; ext : (n, 6) mm/deg (NaN where not measured); meas : (n, 6) mm
+    payload_kg : (n,) kg; com_mm : (3,) mm, platform frame
+    directions : (n, 6), optional
+        Each leg's last move direction (:func:`approach_directions` of the full series); by
+        default computed from the rows' own encoder readings in time order.
+    leg_velocity : (n, 6) mm/s, optional
+        Commanded leg velocities at the rows (tracking recordings), a signature covariate.
+    """
+    ok = np.isfinite(ext).all(axis=1) & np.isfinite(meas).all(axis=1)
+    payload_all = np.broadcast_to(np.asarray(payload_kg, float), ok.shape)
+    if directions is None:
+        directions = approach_directions(meas[ok], start=geom.home_lengths)
+        dirs = directions
+    else:
+        dirs = np.asarray(directions, float)[ok]
+    t, ext, meas = np.asarray(t, float)[ok], ext[ok], meas[ok]
+    payload = payload_all[ok]
+    vel = None if leg_velocity is None else np.asarray(leg_velocity, float)[ok]
+    com = np.asarray(com_mm, float).reshape(3)
+    n = len(t)
+    if n < 8:
+        raise ValueError(f"the external-pose channel needs at least 8 rows with ext and meas, "
+                         f"got {n}")
+    r = leg_lengths(geom, ext) - meas
+    span = max(float(t[-1] - t[0]), 1e-9)
+    taus = span * np.array([0.03, 0.1, 0.3, 1.0, 3.0, 10.0])
+    cyclic = _scan_cyclic(r, meas, geom.home_lengths, N_PERIODS)
+    hyst_legs = {i for i in range(6) if np.ptp(dirs[:, i]) > 0}
+    dirs_used = dirs if hyst_legs else None
+    loaded = bool(np.any(payload > 0))
+
+    def columns(sl) -> tuple[dict, np.ndarray]:
+        g = _leg_columns(geom, ext[sl], meas[sl], t[sl], payload[sl], com, taus,
+                         None if dirs_used is None else dirs_used[sl], cyclic, hyst_legs,
+                         loaded)
+        jinv = np.linalg.inv(jacobian(geom, ext[sl]))
+        pose = {k: np.einsum("nij,njk->nik", jinv, v[3]) for k, v in g.items()}
+        e0 = np.einsum("nij,nj->ni", jinv, r[sl])
+        return {k: (v[0], v[1], v[2], pose[k]) for k, v in g.items()}, e0
+
+    g_first, _ = columns(slice(0, min(n, 8)))
+    labels = list(g_first)
+    widths = {k: g_first[k][3].shape[2] for k in labels}
+    offs, k0 = {}, 0
+    for k in labels:
+        offs[k] = np.arange(k0, k0 + widths[k])
+        k0 += widths[k]
+    n_cols = k0
+    meta = {k: g_first[k][:3] for k in labels}
+
+    # -- metrology noise: residual covariance of the saturated model on a subsample --------
+    sub = np.unique(np.linspace(0, n - 1, min(n, NOISE_ROWS)).astype(int))
+    gs, e0s = columns(sub)
+    sat = [k for k in labels if not k.startswith(("thermal_drift:", "cyclic_error:"))
+           or k.endswith("tau3")]
+    p_sat = sum(widths[k] for k in sat)
+    cov_pose = np.diag(np.maximum(np.var(e0s, axis=0), 1e-24))
+    m = len(sub)
+    dof = max(2.0, m - p_sat / 6.0)
+    a_sat_raw = np.concatenate([gs[k][3] for k in sat], axis=2)  # (m, 6, p)
+    for _ in range(3):
+        chol = np.linalg.cholesky(cov_pose)
+        linv = np.linalg.inv(chol)
+        a = np.einsum("ij,njk->nik", linv, a_sat_raw).reshape(m * 6, -1)
+        b = np.einsum("ij,nj->ni", linv, e0s).ravel()
+        coef = np.linalg.lstsq(a, b, rcond=1e-10)[0]
+        res = np.einsum("ij,nj->ni", chol, (b - a @ coef).reshape(m, 6))
+        cov_pose = res.T @ res / dof * (1.0 + np.sqrt(2.0 / dof)) + np.eye(6) * 1e-24
+    chol = np.linalg.cholesky(cov_pose)
+    linv = np.linalg.inv(chol)
+    sig = np.sqrt(np.diag(cov_pose))
+
+    # -- one pass: whitened Gram matrices per time-blocked fold ---------------------------
+    fold_of = np.minimum((np.arange(n) * folds) // n, folds - 1)
+    gram = FoldGram(n_cols, folds)
+    z0 = np.empty((n, 6))
+    for s0 in range(0, n, CHUNK):
+        sl = slice(s0, min(n, s0 + CHUNK))
+        g, e0 = columns(sl)
+        a = np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in labels], axis=2)
+        zb = np.einsum("ij,nj->ni", linv, e0)
+        z0[sl] = zb
+        gram.add(a.reshape(-1, n_cols), zb.ravel(), np.repeat(fold_of[sl], 6))
+    n_obs = gram.n_obs
+
+    def cols_of(keys: list[str]) -> np.ndarray:
+        return np.concatenate([offs[k] for k in keys]) if keys else np.zeros(0, int)
+
+    def rss(keys: list[str]) -> float:
+        return gram.fit(cols_of(keys))[1]
+
+    # noise inflation: autocorrelation of the saturated model's residual (the noise itself)
+    c_sat, _, _ = gram.fit(cols_of(sat))
+    res_sat = np.empty((n, 6))
+    for s0 in range(0, n, CHUNK):
+        sl = slice(s0, min(n, s0 + CHUNK))
+        g, _ = columns(sl)
+        a = np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in sat], axis=2)
+        res_sat[sl] = z0[sl] - a @ c_sat
+    infl = autocorr_inflation(res_sat)
+
+    def penalty(k: str) -> float:
+        extra = 2.0 * np.log(N_PERIODS) if k.startswith("cyclic_error:") else 0.0
+        return widths[k] * np.log(n_obs / infl) + extra
+
+    def bic(keys: list[str]) -> float:
+        return rss(keys) / infl + sum(penalty(k) for k in keys)
+
+    def family(k: str) -> str:
+        return k.split(":")[0]
+
+    # -- greedy forward selection --------------------------------------------------------
+    sel: list[str] = []
+    ranking: dict[str, float] = {}
+    rss_cur = rss(sel)
+    for _ in range(max_groups):
+        scored = []
+        for k in labels:
+            if k in sel or (family(k) == "thermal_drift" and any(
+                    family(s) == "thermal_drift" for s in sel)):
+                continue
+            d = (rss(sel + [k]) - rss_cur) / infl + penalty(k)
+            scored.append((d, k))
+            lab = family(k) if family(k) in ("thermal_drift", "compliance") else k
+            ranking[lab] = min(ranking.get(lab, np.inf), d)
+        if not scored:
+            break
+        d, k = min(scored)
+        if d > -margin:
+            break
+        if k.startswith("joint_position:"):
+            # a joint shift must beat the (1-parameter) offset of its own leg by the margin
+            lo = f"leg_offset:L{k[-1]}"
+            if lo not in sel:
+                d_lo = (rss(sel + [lo]) - rss_cur) / infl + penalty(lo)
+                if d_lo < -margin and d_lo - d < margin:
+                    d, k = d_lo, lo
+        sel.append(k)
+        rss_cur = rss(sel)
+    for k in [k for k in sel if k.startswith("joint_position:")]:
+        lo = f"leg_offset:L{k[-1]}"
+        if lo not in sel:
+            swapped = [lo if x == k else x for x in sel]
+            if bic(swapped) < bic(sel) + margin:
+                sel = swapped
+    # backward pass + the materiality rule on held-out data (honesty.py)
+    dropped: dict[str, str] = {}
+    changed = True
+    while changed and sel:
+        changed = False
+        held_all = float(gram.heldout_rss(cols_of(sel)).sum())
+        excess_left = held_all - n_obs
+        worst = None
+        for k in sel:
+            rest = [x for x in sel if x != k]
+            d_in = bic(rest) - bic(sel)
+            g_h = float(gram.heldout_rss(cols_of(rest)).sum()) - held_all
+            sig_h, share = material(g_h, excess_left, infl, margin)
+            why = None
+            if d_in < margin:
+                why = f"ΔBIC {-d_in:.3g} is within the margin {margin:g} in the final model"
+            elif not sig_h:
+                why = f"held-out gain {g_h:.3g} (χ² units) is not significant"
+            elif share < MIN_SHARE:
+                why = f"removes only {100 * share:.1f} % of the excess left"
+            if why and (worst is None or d_in < worst[0]):
+                worst = (d_in, k, why)
+        if worst is not None:
+            sel.remove(worst[1])
+            dropped[worst[1]] = worst[2]
+            changed = True
+    coef, rss_sel, cov = gram.fit(cols_of(sel))
+    held_before = float(gram.heldout_rss(cols_of([])).sum())
+    held_sel = float(gram.heldout_rss(cols_of(sel)).sum())
+    delta = {k: bic([x for x in sel if x != k]) - bic(sel) for k in sel}
+
+    # -- predictions (leg space, mm) and the per-fold held-out residual ------------------
+    after = r.copy()
+    held_after = r.copy()
+    fold_coef = [gram.fit(cols_of(sel), exclude=f)[0] for f in range(folds)] if sel else []
+    z_after = z0.copy()
+    for s0 in range(0, n, CHUNK):
+        sl = slice(s0, min(n, s0 + CHUNK))
+        if not sel:
+            break
+        g = _leg_columns(geom, ext[sl], meas[sl], t[sl], payload[sl], com, taus,
+                         None if dirs_used is None else dirs_used[sl], cyclic, hyst_legs,
+                         loaded)
+        leg_a = np.concatenate([g[k][3] for k in sel], axis=2)
+        after[sl] = r[sl] - leg_a @ coef
+        gp, _ = columns(sl)
+        wa = np.concatenate([np.einsum("ij,njk->nik", linv, gp[k][3]) for k in sel], axis=2)
+        z_after[sl] = z0[sl] - wa @ coef
+        for f in np.unique(fold_of[sl]):
+            rows = np.flatnonzero(fold_of[sl] == f) + s0
+            held_after[rows] = r[rows] - leg_a[rows - s0] @ fold_coef[f]
+
+    # -- signature search on what is left ------------------------------------------------
+    unmodelled: list = []
+    jinv_all = None
+    if signature and excess_z(z_after, infl) > 5.0:
+        jinv_all = np.linalg.inv(jacobian(geom, ext))
+
+        def to_resid(x: np.ndarray) -> np.ndarray:
+            return np.einsum("ij,nj->ni", linv, np.einsum("nij,nj->ni", jinv_all, x))
+
+        cands = _ext_candidates(t, ext, meas, geom.home_lengths, payload, vel)
+        unmodelled, z_left = search(z_after, cands, to_resid, margin=margin, folds=folds,
+                                    noise_inflation=infl)
+        if unmodelled:
+            after = after - prediction_mm(unmodelled, n)
+            held_after = held_after - prediction_mm(unmodelled, n, folds)
+            z_after = z_left
+
+    # -- findings ------------------------------------------------------------------------
+    infl_after = autocorr_inflation(z_after)
+    cov = cov * max(1.0, infl_after) * max(1.0, rss_sel / max(1, n_obs - len(coef)))
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None)) if len(coef) else np.zeros(0)
+    findings: list[Finding] = []
+    by_effect: dict[str, dict] = {}
+    c0 = 0
+    for k in sel:
+        name, desc, keys = meta[k]
+        w = widths[k]
+        c, s = coef[c0:c0 + w], sd[c0:c0 + w]
+        c0 += w
+        e = by_effect.setdefault(name, {"params": {}, "unc": {}, "legs": set(), "joints": [],
+                                        "dbic": 0.0, "groups": {}})
+        e["dbic"] += delta[k]
+        e["groups"][desc] = delta[k]
+        if name == "compliance":
+            e["params"]["stiffness_N_per_um"] = float(1.0 / c[0]) if c[0] else float("inf")
+            e["unc"]["stiffness_N_per_um"] = float(s[0] / c[0] ** 2) if c[0] else float("inf")
+            e["legs"].update(range(1, 7))
+        elif name == "thermal_drift":
+            e["tau_index"] = int(k[-1])
+            e["params"].update({"strain": float(c[0]), "tau_s": float(taus[int(k[-1])])})
+            e["unc"].update({"strain": float(s[0]), "tau_s": float(taus[int(k[-1])])})
+            e["legs"].update(range(1, 7))
+        elif name == "cyclic_error":
+            leg = keys[0].split("_")[0]
+            amp = float(np.hypot(c[0], c[1]))
+            e["params"][leg] = amp
+            e["unc"][leg] = float(np.hypot(s[0], s[1]) / np.sqrt(2))
+            e["params"][f"{leg}_phase_deg"] = float(np.degrees(np.arctan2(-c[1], c[0])))
+            e["params"]["period_mm"] = float(cyclic[int(leg[1:]) - 1])
+            e["legs"].add(int(leg[1:]))
+        else:
+            for key, v, u in zip(keys, c, s, strict=True):
+                e["params"][key] = float(v)
+                e["unc"][key] = float(u)
+            if name == "joint_position":
+                e["joints"].append(keys[0].split("_")[0])
+                e["legs"].add(int(keys[0].split("_")[0][-1]))
+            else:
+                e["legs"].add(int(keys[0][1:]))
+    if "thermal_drift" in by_effect:
+        th = by_effect["thermal_drift"]
+        ti = th.pop("tau_index")
+        others = [k for k in sel if family(k) != "thermal_drift"]
+        tau, strain, s_strain = _refine_tau(columns, z0, linv, others, meta, taus, ti, infl,
+                                            geom, ext, meas, t)
+        th["params"] = {"strain": strain, "tau_s": tau}
+        th["unc"] = {"strain": s_strain, "tau_s": float("nan")}
+        th["strain_at_end"] = float(strain * (1 - np.exp(-t.max() / tau)))
+        th["groups"]["note"] = ("final strain and tau are strongly correlated when tau is not "
+                                "short compared with the run; strain_at_end is the well-"
+                                "determined combination")
+    for name, e in by_effect.items():
+        extra = {"channel": "ext", "delta_bic_per_group": e["groups"]}
+        if "strain_at_end" in e:
+            extra["strain_at_end"] = e["strain_at_end"]
+        findings.append(Finding(name, e["params"], e["unc"], sorted(e["legs"]),
+                                sorted(e["joints"]), EFFECTS[name].explanation, e["dbic"], extra))
+    for tm in unmodelled:
+        findings.append(_unmodelled_finding(tm, "ext"))
+
+    # -- localisation and the verdict ----------------------------------------------------
+    ax_ex = [excess_z(z0[:, a], infl) for a in range(6)]
+    flagged = [AXES[a] for a in range(6) if ax_ex[a] > 5.0 and np.mean(z0[:, a] ** 2) > 1.2]
+    total_ex = excess_z(z0, infl)
+    left_ex = excess_z(z_after, infl)
+    frac = explained_fraction(held_before, float(np.sum(z_after ** 2)) if unmodelled
+                              else held_sel, n_obs)
+    detected = bool(findings) or bool(flagged) or total_ex > 5.0
+    legs_out = sorted({leg for f in findings for leg in f.legs})
+    channels = [f"ext_{a}" for a in flagged] or ([f"ext (legs {legs_out})"] if findings else [])
+    regions = {}
+    if detected:
+        mag = np.linalg.norm(z_after if findings else z0, axis=1)
+        for a in range(6):
+            regions[AXES[a]] = float(np.corrcoef(np.abs(ext[:, a]), mag)[0, 1]) \
+                if np.std(ext[:, a]) > 0 and np.std(mag) > 0 else 0.0
+    windows = [[float(t.min()), float(t.max())]] if "thermal_drift" in by_effect else []
+    rms_b, rms_a = float(np.sqrt(np.mean(r ** 2))), float(np.sqrt(np.mean(after ** 2)))
+    remainder = (f"a residual of {left_ex:.1f} σ (autocorrelation-corrected) remains"
+                 if left_ex > 5.0 else "what remains is at the noise floor")
+    if not detected:
+        summary = ("The external poses match the nominal model of the measured legs within "
+                   f"the metrology noise (σ ≈ {sig[:3].mean() * 1e6:.0f} nm, "
+                   f"{np.radians(sig[3:].mean()) * 1e9:.0f} nrad); no effect is needed.")
+    else:
+        names = ", ".join(_label(f) for f in findings)
+        summary = (f"External pose vs the measured legs: excess {total_ex:.1f} σ over the "
+                   f"metrology noise (leg-space RMS {rms_b * 1e3:.3f} µm); "
+                   f"{verdict(frac, names, remainder)}; leg-space RMS after "
+                   f"{rms_a * 1e3:.3f} µm.")
+    mismatch = {"detected": detected, "channels": channels, "legs": legs_out,
+                "time_windows": windows, "summary": summary,
+                "excess_sigma_per_axis": dict(zip(AXES, ax_ex, strict=True)),
+                "excess_sigma": total_ex, "excess_sigma_after": left_ex,
+                "explained_fraction_heldout": frac,
+                "pose_region_correlation": regions}
+    from hexview.diagnose.tracking import _fit_block
+
+    fit_out = _fit_block(r, after, r, held_after, "mm (leg space)")
+    fit_out["channel"] = "ext"
+    noise = {"sigma_pose": dict(zip(AXES, sig.tolist(), strict=True)),
+             "correlation_pose": (cov_pose / np.outer(sig, sig)).round(3).tolist(),
+             "units": "mm for x, y, z; deg for rx, ry, rz", "inflation": infl,
+             "method": f"residual covariance of the saturated linear model ({p_sat} parameters,"
+                       f" {len(sub)} of {n} rows), raised by one standard error"}
+    unident = []
+    if not np.any(payload > 0):
+        unident.append({"name": "compliance", "reason": "payload_kg is 0 or missing, so the "
+                        "leg forces (and the deflection) are unknown"})
+    elif np.ptp(payload) == 0:
+        unident.append({"name": "compliance (mean part)", "reason": "a single payload: the "
+                        "pose-independent part of the deflection is indistinguishable from leg "
+                        "offsets; only its pose dependence is tested"})
+    if dirs_used is None:
+        unident.append({"name": "approach_hysteresis", "reason": "every leg approached each "
+                        "pose from the same side: the direction is not a covariate here"})
+    if vel is None:
+        for nm in ("backlash", "servo_lag", "resonance", "coulomb_friction", "servo_loop"):
+            unident.append({"name": nm, "reason": "settled poses carry no dynamics: needs a "
+                            "tracking recording (commanded vs measured legs over time); the "
+                            "lost motion a settled pose does show is approach_hysteresis"})
+    unident.append({"name": "joint_position (along-leg component)", "reason": "nearly "
+                    "collinear with leg_offset in a small workspace; read the offsets and "
+                    "the along-leg joint shifts as one combined parameter"})
+    cands = [{"name": k, "best_delta_bic": v, "selected": any(
+        s == k or family(s) == k for s in sel), **({"dropped": dropped[k]} if k in dropped
+                                                   else {})}
+             for k, v in sorted(ranking.items(), key=lambda kv: kv[1])]
+    if jinv_all is None:
+        jinv_all = np.linalg.inv(jacobian(geom, ext)) if n <= 200_000 else None
+    pose_b = None if jinv_all is None else np.einsum("nij,nj->ni", jinv_all, r)
+    pose_a = None if jinv_all is None else np.einsum("nij,nj->ni", jinv_all, after)
+    if pose_b is not None:
+        fit_out["pose_space"] = {a: {"rms_before": float(np.sqrt(np.mean(pose_b[:, i] ** 2))),
+                                     "rms_after": float(np.sqrt(np.mean(pose_a[:, i] ** 2))),
+                                     "unit": "mm" if i < 3 else "deg"}
+                                 for i, a in enumerate(AXES)}
+    return dict(mismatch=mismatch, findings=findings, fit=fit_out, unidentifiable=unident,
+                candidates=cands[:25], noise=noise,
+                plot_data={"t": t, "before": r, "after": after, "held_after": held_after,
+                           "sigma": None, "windows": windows,
+                           "channels": [f"L{i}" for i in range(1, 7)], "units": "mm",
+                           "pose_before": pose_b, "pose_after": pose_a},
+                stats={"n_obs": n_obs, "inflation": infl, "heldout_before": held_before,
+                       "heldout_after": held_sel, "explained_fraction": frac,
+                       "excess_sigma": total_ex, "excess_sigma_after": left_ex})
+
+
+def _refine_tau(columns, z0: np.ndarray, linv: np.ndarray, others: list[str], meta: dict,
+                taus: np.ndarray, ti: int, infl: float, geom: Geometry, ext: np.ndarray,
+                meas: np.ndarray, t: np.ndarray, max_rows: int = 40_000
+                ) -> tuple[float, float, float]:
+    """Thermal time constant by a bounded 1-D search of the RSS in log tau around the grid's
+    best value, with the other selected groups refitted at each tau (on at most
+    ``max_rows`` evenly spaced rows); the strain and its 1-σ at the optimum."""
+    from scipy.optimize import minimize_scalar
+
+    n = len(t)
+    rows = np.unique(np.linspace(0, n - 1, min(n, max_rows)).astype(int))
+    g, _ = columns(rows)
+    a_o = (np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in others], axis=2)
+           if others else np.zeros((len(rows), 6, 0)))
+    jinv = np.linalg.inv(jacobian(geom, ext[rows]))
+    lengths = np.linalg.norm(leg_vectors(geom, ext[rows]), axis=-1)
+    b = z0[rows].ravel()
+
+    def fit(logtau: float):
+        col = (thermal_profile(t[rows], float(np.exp(logtau)))[:, None] * lengths)[..., None]
+        wc = np.einsum("ij,njk->nik", linv, np.einsum("nij,njk->nik", jinv, col))
+        a = np.concatenate([a_o, wc], axis=2).reshape(len(rows) * 6, -1)
+        coef, *_ = np.linalg.lstsq(a, b, rcond=1e-12)
+        res = b - a @ coef
+        return float(res @ res), coef, a
+
+    lo = np.log(taus[max(ti - 1, 0)])
+    hi = np.log(taus[min(ti + 1, len(taus) - 1)])
+    opt = minimize_scalar(lambda x: fit(x)[0], bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-3})
+    _, coef, a = fit(opt.x)
+    cov = np.linalg.pinv(a.T @ a) * infl * n / len(rows)
+    return float(np.exp(opt.x)), float(coef[-1]), float(np.sqrt(max(cov[-1, -1], 0.0)))
+
+
+def _ext_candidates(t, ext, meas, home, payload, vel) -> list[Candidate]:
+    """Covariates for the external channel's signature search (leg-space features)."""
+    out: list[Candidate] = []
+    tn = (t - t[0]) / max(float(t[-1] - t[0]), 1e-12)
+    for i in range(6):
+        leg = i + 1
+        out.append(Candidate("time", [leg], tn, "mm", f"leg {leg}'s real length drifts "
+                             "against its encoder in time: a warming leg (not all legs alike), "
+                             "a creeping joint or a drifting encoder reference"))
+        for ts in np.quantile(t, np.linspace(0.05, 0.95, 24)):
+            out.append(Candidate("step", [leg], (t >= ts).astype(float), "mm",
+                                 f"leg {leg}'s real length jumped at t = {ts:.4g} s while its "
+                                 "encoder did not: lost counts or a slipping coupling",
+                                 {"t_s": float(ts)}, scan=24))
+        for a, ax in enumerate(AXES):
+            if np.ptp(ext[:, a]) > 0:
+                out.append(Candidate(f"pose:{ax}", [leg], ext[:, a] - ext[:, a].mean(),
+                                     "mm/unit", f"leg {leg}'s error grows with the pose's {ax}: "
+                                     "a joint or a leg that bends with the pose (not a rigid "
+                                     "joint offset)"))
+        if np.ptp(payload) > 0:
+            out.append(Candidate("load", [leg], payload, "mm/kg", f"leg {leg} shortens with the "
+                                 "payload beyond a uniform compliance: a weak leg or joint"))
+        if vel is not None and np.ptp(vel[:, i]) > 0:
+            out.append(Candidate("velocity", [leg], vel[:, i], "s", f"leg {leg}'s real length "
+                                 "lags its encoder in proportion to its speed: compliance "
+                                 "between the encoder and the joint under the drive force"))
+    return out
+
+
+def _label(f: Finding) -> str:
+    if f.name == "joint_position":
+        return f"joint_position ({', '.join(f.joints)})"
+    if f.name == "unmodelled":
+        return f"an unmodelled term (legs {f.legs}, follows {f.extra.get('covariate')})"
+    if f.name in ("leg_offset", "leg_scale", "backlash", "approach_hysteresis", "cyclic_error",
+                  "coulomb_friction"):
+        return f"{f.name} (legs {f.legs})"
+    return f.name
+
+
+def _unmodelled_finding(tm, channel: str) -> Finding:
+    c = tm.cand
+    params = {"coefficient": tm.coef, "unit": c.unit, **c.shape}
+    if c.covariate == "step":
+        params = {"t_s": c.shape["t_s"], "size_mm": tm.coef}
+    elif c.covariate == "travel_periodic":
+        params = {"period_mm": c.shape["period_mm"], "amplitude_mm": abs(tm.coef),
+                  "phase": c.shape["phase"]}
+    return Finding("unmodelled", params, {"coefficient": tm.sd}, list(c.legs), [],
+                   c.explanation, tm.delta_bic,
+                   {"channel": channel, "covariate": c.covariate,
+                    "heldout_gain_chi2": tm.heldout_gain, "share_of_excess_left": tm.share})
