@@ -20,12 +20,12 @@ import time
 
 
 def main() -> None:
-    from hexview.diagnose.injection import CASES, draw_case, run_case, summarise
+    from hexview.diagnose.injection import CASES, EXTRA_CASES, draw_case, run_case, summarise
     from hexview.geometry import default_geometry
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1000:1010", help="start:stop (default 1000:1010)")
-    ap.add_argument("--kinds", default="tracking,survey,limits")
+    ap.add_argument("--kinds", default="tracking,survey,limits,tracking_ext,nulls,unmodelled")
     ap.add_argument("--labels", default=None, help="comma-separated subset of case labels")
     ap.add_argument("--json", default=None, help="write the summary here")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -34,8 +34,9 @@ def main() -> None:
     geom = default_geometry()
     outs = []
     t0 = time.perf_counter()
+    every = {**CASES, **EXTRA_CASES}
     for kind in args.kinds.split(","):
-        for label in CASES[kind]:
+        for label in every[kind]:
             if args.labels and label not in args.labels.split(","):
                 continue
             for seed in range(a, b):

@@ -22,8 +22,14 @@ import numpy as np
 
 from hexview.diagnose.effects import EFFECTS, leg_forces, thermal_profile
 from hexview.diagnose.gram import FoldGram
-from hexview.diagnose.honesty import MIN_SHARE, explained_fraction, material, verdict
-from hexview.diagnose.noise import autocorr_inflation, excess_z
+from hexview.diagnose.honesty import (
+    CHANNEL_GATE,
+    MIN_SHARE,
+    explained_fraction,
+    material,
+    verdict,
+)
+from hexview.diagnose.noise import autocorr_inflation, excess_z, long_run_inflation
 from hexview.diagnose.result import Finding
 from hexview.diagnose.signature import Candidate, prediction_mm, search
 from hexview.geometry import Geometry
@@ -33,8 +39,9 @@ __all__ = ["analyse_external", "approach_directions"]
 
 AXES = ("x", "y", "z", "rx", "ry", "rz")
 CHUNK = 4096
+HUBER_C = 4.03  # sqrt of the 99 % point of χ²(6): a Gaussian row is down-weighted 1 % of the time
 NOISE_ROWS = 6000  # rows used to estimate the metrology noise covariance
-N_PERIODS = 40
+N_PERIODS = 600  # scan grid of the cyclic-error period (look-elsewhere charged)
 
 
 def approach_directions(legs: np.ndarray, start: np.ndarray | None = None,
@@ -113,27 +120,57 @@ def _leg_columns(geom: Geometry, ext: np.ndarray, meas: np.ndarray, t: np.ndarra
     return groups
 
 
-def _scan_cyclic(r: np.ndarray, meas: np.ndarray, home: np.ndarray, n_periods: int
-                 ) -> dict[int, float]:
+def _budget(labels: list[str], widths: dict[str, int], n: int) -> tuple[list[str], list[str]]:
+    """The candidate groups this many rows can support: every group's parameters together
+    at most a third of the 6·n observations (so that the saturated model still estimates the
+    noise), in order of physical priority; the families left out are returned by name."""
+    order = ("leg_offset", "leg_scale", "thermal_drift", "compliance", "approach_hysteresis",
+             "joint_position", "cyclic_error")
+    budget, used, keep, out = 6 * n / 3.0, 0, [], []
+    for fam in order:
+        group = [k for k in labels if k.split(":")[0] == fam]
+        w = sum(widths[k] for k in group if not k.startswith("thermal_drift:")) + (
+            1 if fam == "thermal_drift" and group else 0)
+        if not group:
+            continue
+        if used + w <= budget:
+            keep += group
+            used += w
+        else:
+            out.append(fam)
+    return keep, out
+
+
+def _scan_cyclic(r: np.ndarray, meas: np.ndarray, home: np.ndarray, n_periods: int,
+                 max_rows: int = 20_000) -> dict[int, float]:
     """Best period per leg of a cyclic error in the leg-space residual (offset and scale
-    removed first); legs whose travel spans less than two periods are skipped."""
+    removed first), from a grid fine enough that the phase drifts by less than a quarter turn
+    across the travel between neighbouring periods, then refined locally."""
+    from scipy.optimize import minimize_scalar
+
+    rows = np.unique(np.linspace(0, len(r) - 1, min(len(r), max_rows)).astype(int))
     out = {}
     for i in range(6):
-        x = meas[:, i] - home[i]
+        x = meas[rows, i] - home[i]
         span = float(np.ptp(x))
         if span <= 0 or len(x) < 12:
             continue
         base = np.column_stack([np.ones_like(x), x])
-        ri = r[:, i] - base @ np.linalg.lstsq(base, r[:, i], rcond=None)[0]
-        best = (0.0, None)
-        for p in np.geomspace(max(span / 400, 2e-3), span / 2.0, n_periods):
+        ri = r[rows, i] - base @ np.linalg.lstsq(base, r[rows, i], rcond=None)[0]
+
+        def gain(p: float, x: np.ndarray = x, ri: np.ndarray = ri) -> float:
             a = np.column_stack([np.cos(2 * np.pi * x / p), np.sin(2 * np.pi * x / p)])
             c = np.linalg.lstsq(a, ri, rcond=None)[0]
-            g = float(ri @ (a @ c))
-            if g > best[0]:
-                best = (g, float(p))
-        if best[1] is not None:
-            out[i] = best[1]
+            return float(ri @ (a @ c))
+
+        lo, hi = max(span / 400, 2e-3), span / 2.0
+        grid = np.geomspace(lo, hi, n_periods)
+        g = np.array([gain(p) for p in grid])
+        k = int(np.argmax(g))
+        a_, b_ = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+        opt = minimize_scalar(lambda p: -gain(p), bounds=(a_, b_), method="bounded",
+                              options={"xatol": 1e-6 * grid[k]})
+        out[i] = float(opt.x)
     return out
 
 
@@ -186,7 +223,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         return {k: (v[0], v[1], v[2], pose[k]) for k, v in g.items()}, e0
 
     g_first, _ = columns(slice(0, min(n, 8)))
-    labels = list(g_first)
+    labels, too_few = _budget(list(g_first), {k: g_first[k][3].shape[2] for k in g_first}, n)
     widths = {k: g_first[k][3].shape[2] for k in labels}
     offs, k0 = {}, 0
     for k in labels:
@@ -217,15 +254,28 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     linv = np.linalg.inv(chol)
     sig = np.sqrt(np.diag(cov_pose))
 
-    # -- one pass: whitened Gram matrices per time-blocked fold ---------------------------
+    # -- one pass: whitened, Huber-weighted Gram matrices per time-blocked fold ------------
+    # rows whose saturated residual is an outlier of the metrology (heavy-tailed noise: a
+    # reflection, a lost fringe) are down-weighted, w = min(1, c/d) with d the row's
+    # Mahalanobis distance and c the 99 % point of a 6-D Gaussian, so they cannot carry a fit
+    coef_w = np.linalg.lstsq(
+        np.einsum("ij,njk->nik", linv, a_sat_raw).reshape(m * 6, -1),
+        np.einsum("ij,nj->ni", linv, e0s).ravel(), rcond=1e-10)[0]
     fold_of = np.minimum((np.arange(n) * folds) // n, folds - 1)
     gram = FoldGram(n_cols, folds)
     z0 = np.empty((n, 6))
+    weight = np.ones(n)
     for s0 in range(0, n, CHUNK):
         sl = slice(s0, min(n, s0 + CHUNK))
         g, e0 = columns(sl)
         a = np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in labels], axis=2)
         zb = np.einsum("ij,nj->ni", linv, e0)
+        a_s = np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in sat], axis=2)
+        dist = np.linalg.norm(zb - a_s @ coef_w, axis=1)
+        weight[sl] = np.minimum(1.0, HUBER_C / np.maximum(dist, 1e-12))
+        sw = np.sqrt(weight[sl])
+        a = a * sw[:, None, None]
+        zb = zb * sw[:, None]
         z0[sl] = zb
         gram.add(a.reshape(-1, n_cols), zb.ravel(), np.repeat(fold_of[sl], 6))
     n_obs = gram.n_obs
@@ -243,8 +293,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         sl = slice(s0, min(n, s0 + CHUNK))
         g, _ = columns(sl)
         a = np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in sat], axis=2)
-        res_sat[sl] = z0[sl] - a @ c_sat
-    infl = autocorr_inflation(res_sat)
+        res_sat[sl] = z0[sl] - (a @ c_sat) * np.sqrt(weight[sl])[:, None]
+    infl = long_run_inflation(res_sat)
 
     def penalty(k: str) -> float:
         extra = 2.0 * np.log(N_PERIODS) if k.startswith("cyclic_error:") else 0.0
@@ -292,6 +342,11 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
                 sel = swapped
     # backward pass + the materiality rule on held-out data (honesty.py)
     dropped: dict[str, str] = {}
+    if sel and excess_z(z0, infl) < CHANNEL_GATE:
+        # the channel shows no excess over its noise as a whole: nothing is reported
+        dropped = {k: f"the channel's excess ({excess_z(z0, infl):.2g} σ) is below "
+                      f"{CHANNEL_GATE:g} σ" for k in sel}
+        sel = []
     changed = True
     while changed and sel:
         changed = False
@@ -337,7 +392,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         after[sl] = r[sl] - leg_a @ coef
         gp, _ = columns(sl)
         wa = np.concatenate([np.einsum("ij,njk->nik", linv, gp[k][3]) for k in sel], axis=2)
-        z_after[sl] = z0[sl] - wa @ coef
+        z_after[sl] = z0[sl] - (wa @ coef) * np.sqrt(weight[sl])[:, None]
         for f in np.unique(fold_of[sl]):
             rows = np.flatnonzero(fold_of[sl] == f) + s0
             held_after[rows] = r[rows] - leg_a[rows - s0] @ fold_coef[f]
@@ -348,8 +403,10 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     if signature and excess_z(z_after, infl) > 5.0:
         jinv_all = np.linalg.inv(jacobian(geom, ext))
 
+        sw_all = np.sqrt(weight)[:, None]
+
         def to_resid(x: np.ndarray) -> np.ndarray:
-            return np.einsum("ij,nj->ni", linv, np.einsum("nij,nj->ni", jinv_all, x))
+            return np.einsum("ij,nj->ni", linv, np.einsum("nij,nj->ni", jinv_all, x)) * sw_all
 
         cands = _ext_candidates(t, ext, meas, geom.home_lengths, payload, vel)
         unmodelled, z_left = search(z_after, cands, to_resid, margin=margin, folds=folds,
@@ -392,6 +449,15 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
             e["params"][f"{leg}_phase_deg"] = float(np.degrees(np.arctan2(-c[1], c[0])))
             e["params"]["period_mm"] = float(cyclic[int(leg[1:]) - 1])
             e["legs"].add(int(leg[1:]))
+        elif name == "approach_hysteresis":
+            # the sign says from which side the leg came to rest: a loop that overshoots its
+            # target by more than the play approaches each pose from beyond it
+            e["params"][keys[0]] = float(abs(c[0]))
+            e["unc"][keys[0]] = float(s[0])
+            e.setdefault("approach", {})[keys[0]] = ("from beyond the target (the loop "
+                                                     "overshoots by more than the play)"
+                                                     if c[0] < 0 else "in the move's direction")
+            e["legs"].add(int(keys[0][1:]))
         else:
             for key, v, u in zip(keys, c, s, strict=True):
                 e["params"][key] = float(v)
@@ -405,7 +471,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         th = by_effect["thermal_drift"]
         ti = th.pop("tau_index")
         others = [k for k in sel if family(k) != "thermal_drift"]
-        tau, strain, s_strain = _refine_tau(columns, z0, linv, others, meta, taus, ti, infl,
+        tau, strain, s_strain = _refine_tau(columns, z0, weight, linv, others, meta, taus, ti,
+                                            infl,
                                             geom, ext, meas, t)
         th["params"] = {"strain": strain, "tau_s": tau}
         th["unc"] = {"strain": s_strain, "tau_s": float("nan")}
@@ -417,6 +484,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         extra = {"channel": "ext", "delta_bic_per_group": e["groups"]}
         if "strain_at_end" in e:
             extra["strain_at_end"] = e["strain_at_end"]
+        if "approach" in e:
+            extra["last_approach"] = e["approach"]
         findings.append(Finding(name, e["params"], e["unc"], sorted(e["legs"]),
                                 sorted(e["joints"]), EFFECTS[name].explanation, e["dbic"], extra))
     for tm in unmodelled:
@@ -478,6 +547,9 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     if dirs_used is None:
         unident.append({"name": "approach_hysteresis", "reason": "every leg approached each "
                         "pose from the same side: the direction is not a covariate here"})
+    for nm in too_few:
+        unident.append({"name": nm, "reason": f"too few rows ({n}) for its parameters: the "
+                        "candidates are limited to a third of the observations"})
     if vel is None:
         for nm in ("backlash", "servo_lag", "resonance", "coulomb_friction", "servo_loop"):
             unident.append({"name": nm, "reason": "settled poses carry no dynamics: needs a "
@@ -510,7 +582,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
                        "excess_sigma": total_ex, "excess_sigma_after": left_ex})
 
 
-def _refine_tau(columns, z0: np.ndarray, linv: np.ndarray, others: list[str], meta: dict,
+def _refine_tau(columns, z0: np.ndarray, weight: np.ndarray, linv: np.ndarray,
+                others: list[str], meta: dict,
                 taus: np.ndarray, ti: int, infl: float, geom: Geometry, ext: np.ndarray,
                 meas: np.ndarray, t: np.ndarray, max_rows: int = 40_000
                 ) -> tuple[float, float, float]:
@@ -522,15 +595,16 @@ def _refine_tau(columns, z0: np.ndarray, linv: np.ndarray, others: list[str], me
     n = len(t)
     rows = np.unique(np.linspace(0, n - 1, min(n, max_rows)).astype(int))
     g, _ = columns(rows)
+    sw = np.sqrt(weight[rows])[:, None, None]
     a_o = (np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in others], axis=2)
-           if others else np.zeros((len(rows), 6, 0)))
+           * sw if others else np.zeros((len(rows), 6, 0)))
     jinv = np.linalg.inv(jacobian(geom, ext[rows]))
     lengths = np.linalg.norm(leg_vectors(geom, ext[rows]), axis=-1)
     b = z0[rows].ravel()
 
     def fit(logtau: float):
         col = (thermal_profile(t[rows], float(np.exp(logtau)))[:, None] * lengths)[..., None]
-        wc = np.einsum("ij,njk->nik", linv, np.einsum("nij,njk->nik", jinv, col))
+        wc = np.einsum("ij,njk->nik", linv, np.einsum("nij,njk->nik", jinv, col)) * sw
         a = np.concatenate([a_o, wc], axis=2).reshape(len(rows) * 6, -1)
         coef, *_ = np.linalg.lstsq(a, b, rcond=1e-12)
         res = b - a @ coef

@@ -7,6 +7,9 @@ variance inflation of sums under the residual's autocorrelation (``n_eff = n / i
   ``ΔRSS/infl − k·log(n/infl) − 2·log(scan) ≥ margin`` (``scan``: shapes searched over);
 * **held out**: in blocked cross-validation (contiguous time blocks), the RSS it removes from
   data its fit did not see, ``G_h``, satisfies ``G_h / infl ≥ margin``;
+* **channel gate**: the channel's residual as a whole lies at least :data:`CHANNEL_GATE`
+  (2 σ) above its noise floor; otherwise nothing is named (one candidate among dozens can
+  pass the other tests by chance, most easily under heavy-tailed noise);
 * **material**: it removes a real share of the excess that is left without it,
   ``G_h / (G_h + max(0, X_left)) ≥ MIN_SHARE`` (10 %), where ``X_left = RSS_after − n`` is the
   excess over the noise that remains after every reported term.
@@ -21,9 +24,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["EXPLAINED", "MIN_SHARE", "MOSTLY", "explained_fraction", "material", "verdict"]
+__all__ = ["CHANNEL_GATE", "EXPLAINED", "MIN_SHARE", "MOSTLY", "explained_fraction", "material",
+           "verdict"]
 
 MIN_SHARE = 0.1
+#: a channel whose whitened residual shows less excess than this (σ, autocorrelation-
+#: corrected) over its noise as a whole reports no effect, however one candidate scores
+CHANNEL_GATE = 2.0
 EXPLAINED = 0.8
 MOSTLY = 0.5
 

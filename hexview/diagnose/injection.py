@@ -42,13 +42,26 @@ import numpy as np
 from hexview.effects_file import EffectSpec
 from hexview.geometry import Geometry
 
-__all__ = ["CASES", "Case", "Outcome", "draw_case", "run_case", "summarise"]
+__all__ = ["CASES", "EXTRA_CASES", "Case", "Outcome", "draw_case", "run_case", "summarise"]
 
 CASES = {
-    "tracking": ("null", "servo_lag", "backlash", "resonance", "backlash+servo_lag"),
+    "tracking": ("null", "servo_lag", "backlash", "resonance", "backlash+servo_lag",
+                 "coulomb_friction", "servo_loop"),
     "survey": ("null", "leg_offset", "leg_scale", "joint_position", "compliance",
-               "thermal_drift", "leg_offset+thermal_drift"),
+               "thermal_drift", "leg_offset+thermal_drift", "approach_hysteresis",
+               "cyclic_error", "compliance_com", "leg_offset+leg_scale+thermal_drift"),
     "limits": ("null", "joint_mount_tilt", "joint_mount_tilt_toward", "pivot_offset"),
+}
+
+#: The wider sweep (benchmarks/bench_diagnose_sweep.py): tracking recordings that carry the
+#: external pose on every 10th sample (effects of both channels at once, SNR ≈ 1 per sample
+#: over a long run), the noisy nulls, and a case no named effect covers.
+EXTRA_CASES = {
+    "tracking_ext": ("null", "leg_offset+servo_lag", "thermal_drift+backlash",
+                     "leg_offset+coulomb_friction+thermal_drift", "leg_offset_snr1"),
+    "nulls": ("tracking_student_t", "tracking_ext_drift", "survey_student_t",
+              "survey_drift", "survey_short", "tracking_short"),
+    "unmodelled": ("cross_coupling",),
 }
 
 
@@ -114,6 +127,31 @@ def draw_case(kind: str, label: str, seed: int) -> Case:
         elif name == "thermal_drift":
             eff.append(EffectSpec("thermal_drift", {"strain": float(rng.uniform(6e-7, 1.5e-6)),
                                                     "tau_frac": float(rng.uniform(0.3, 1.0))}))
+        elif name == "coulomb_friction":
+            eff.append(EffectSpec("coulomb_friction", {f"L{_leg(rng)}": float(
+                rng.uniform(40, 120))}))
+        elif name == "servo_loop":
+            f = rng.choice([-1, 1]) * rng.uniform(0.25, 0.5)
+            eff.append(EffectSpec("servo_loop", {"kp_per_s": float(30.0 * (1 + f)),
+                                                 "kv_per_s": float(150.0 * (1 - 0.6 * f))}))
+        elif name == "approach_hysteresis":
+            eff.append(EffectSpec("approach_hysteresis", {f"L{_leg(rng)}": float(
+                rng.uniform(3e-4, 8e-4))}))
+        elif name == "cyclic_error":
+            leg = _leg(rng)
+            eff.append(EffectSpec("cyclic_error", {
+                "period_mm": float(rng.uniform(0.8, 2.5)), f"L{leg}": float(
+                    rng.uniform(3e-4, 6e-4)), f"L{leg}_phase_deg": float(rng.uniform(0, 360))}))
+        elif name == "compliance_com":
+            eff.append(EffectSpec("compliance", {"stiffness_N_per_um":
+                                                 float(rng.uniform(20, 80))}))
+            kw["two_payloads"] = True
+            kw["payload_com_mm"] = (float(rng.uniform(-60, 60)), float(rng.uniform(-60, 60)),
+                                    float(rng.uniform(20, 120)))
+        elif name == "leg_offset_snr1":  # about 1 σ of the metrology per sample, long run
+            eff.append(EffectSpec("leg_offset", {f"L{_leg(rng)}": float(
+                rng.choice([-1, 1]) * rng.uniform(5e-5, 8e-5))}))
+            kw["duration_s"] = 20.0
         elif name == "joint_mount_tilt":  # axes tilted away from the legs: identifiable
             eff.append(EffectSpec("joint_mount_tilt", {"tilt_deg": float(-rng.uniform(2, 6))}))
         elif name == "joint_mount_tilt_toward":  # toward the legs: the limits turn stroke-bound
@@ -121,7 +159,52 @@ def draw_case(kind: str, label: str, seed: int) -> Case:
         elif name == "pivot_offset":
             eff.append(EffectSpec("pivot_offset", {"dx_mm": 0.0, "dy_mm": 0.0, "dz_mm": float(
                 rng.choice([-1, 1]) * rng.uniform(15, 40))}))
+    if kind == "tracking_ext":
+        kw["ext_every"] = 10
+        kw.setdefault("duration_s", 6.0)
+        for e in eff:  # thermal drift in a tracking run: tau as a fraction of the run
+            if e.name == "thermal_drift":
+                e.params["tau_frac"] = float(rng.uniform(0.3, 1.0))
+                e.params["strain"] = float(rng.uniform(1e-6, 3e-6))
+    if kind == "nulls":
+        kw["noise"] = label.split("_", 1)[1]
+        kw["base"] = label.split("_", 1)[0]
+        if label == "tracking_ext_drift":
+            kw["ext_every"], kw["noise"], kw["base"] = 10, "drift", "tracking"
+        if kw["base"] == "tracking":
+            kw["ext_every"] = 10
+        if kw["noise"] == "short":
+            kw["duration_s"], kw["n_poses"], kw["noise"] = 1.0, 12, "gauss"
+    if kind == "unmodelled":
+        i, j = rng.choice(6, 2, replace=False)
+        kw["coupling"] = (int(i) + 1, int(j) + 1, float(rng.uniform(4.0, 8.0)))
     return Case(kind, label, seed, eff, kw)
+
+
+def _noisy_ext(res, how: str, rng: np.random.Generator, every: int = 1) -> np.ndarray:
+    """The external pose with another metrology noise: ``student_t`` (3 degrees of freedom,
+    the same σ as the simulator's), ``drift`` (white plus a slow Ornstein–Uhlenbeck drift of
+    the same σ, correlation time 30 % of the run), else the simulator's own."""
+    from hexview.sim.simulate import DEFAULT_EXT_NOISE
+
+    if how not in ("student_t", "drift"):
+        return res.ext_pose
+    sig = np.array([DEFAULT_EXT_NOISE[0]] * 3 + [DEFAULT_EXT_NOISE[1]] * 3)
+    real = res.real_pose
+    n = real.shape[0]
+    if how == "student_t":
+        noise = rng.standard_t(3, real.shape) / np.sqrt(3.0) * sig
+    else:
+        tau = 0.3 * max(float(res.t[-1] - res.t[0]), 1e-9)
+        dt = float(np.median(np.diff(res.t))) * every if n > 1 else 1.0
+        phi = np.exp(-dt / tau)
+        drift = np.zeros_like(real)
+        e = rng.normal(0.0, 1.0, real.shape) * np.sqrt(1 - phi ** 2)
+        drift[0] = rng.normal(0.0, 1.0, 6)
+        for k in range(1, n):
+            drift[k] = phi * drift[k - 1] + e[k]
+        noise = (rng.normal(0.0, 1.0, real.shape) + drift) * sig
+    return real + noise
 
 
 def _tracking_recording(geom: Geometry, case: Case):
@@ -130,11 +213,39 @@ def _tracking_recording(geom: Geometry, case: Case):
     from hexview.sim import simulate_tracking
 
     rng = np.random.default_rng([case.seed, 7])
-    t, poses = smooth_moves(rng, 3.0, 2000.0)
-    res = simulate_tracking(geom, t, poses, case.effects, seed=case.seed, ext=False)
+    kw = case.sim_kw
+    duration = kw.get("duration_s", 3.0)
+    t, poses = smooth_moves(rng, duration, 2000.0)
+    every = kw.get("ext_every")
+    effects = []
+    for e in case.effects:
+        if e.name == "thermal_drift" and "tau_frac" in e.params:
+            effects.append(EffectSpec("thermal_drift", {
+                "strain": e.params["strain"], "tau_s": e.params["tau_frac"] * t[-1]}))
+        else:
+            effects.append(e)
+    case.effects = effects
+    res = simulate_tracking(geom, t, poses, effects, seed=case.seed, ext=bool(every),
+                            ext_every=every or 1)
+    case.sim_kw["t_end"] = float(res.t[-1])
     cols = res.columns()
-    for k in [c for c in cols if c.startswith("ext_")]:
-        cols.pop(k)
+    if every:
+        ext = _noisy_ext(res, kw.get("noise", ""), np.random.default_rng([case.seed, 5]), every)
+        keep = np.isfinite(res.real_pose).all(axis=1)
+        for a, name in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+            cols[f"ext_{name}"] = np.where(keep, ext[:, a], np.nan)
+    else:
+        for k in [c for c in cols if c.startswith("ext_")]:
+            cols.pop(k)
+    if "coupling" in kw:  # structural cross-coupling: leg i's encoder sees leg j's acceleration
+        i, j, snr = kw["coupling"]
+        cmd = cols[f"cmd_L{j}"]
+        acc = np.gradient(np.gradient(cmd, res.t), res.t)
+        sigma = 5e-5 / np.sqrt(12.0)
+        gain = snr * sigma / max(float(np.sqrt(np.mean(acc ** 2))), 1e-12)
+        kw["coupling_gain_s2"] = float(gain)
+        m = cols[f"meas_L{i}"] + gain * acc
+        cols[f"meas_L{i}"] = np.round(m / 5e-5) * 5e-5
     return Recording(metadata={k: str(v) for k, v in res.metadata.items()},
                      columns=list(cols), data=cols)
 
@@ -146,7 +257,7 @@ def _survey_recording(geom: Geometry, case: Case):
 
     rng = np.random.default_rng([case.seed, 11])
     poses = rng.uniform(-1, 1, (60, 6)) * np.array([10, 10, 8, 3, 3, 3])
-    poses = poses[feasible(geom, poses)][:40]
+    poses = poses[feasible(geom, poses)][:case.sim_kw.get("n_poses", 40)]
     payload = 0.0
     if case.sim_kw.get("two_payloads"):
         payload = np.where(np.arange(len(poses)) % 2 == 0, 0.0, 10.0)
@@ -159,9 +270,14 @@ def _survey_recording(geom: Geometry, case: Case):
         else:
             effects.append(e)
     case.effects = effects
-    res = simulate_survey(geom, poses, effects, seed=case.seed, payload_kg=payload)
+    res = simulate_survey(geom, poses, effects, seed=case.seed, payload_kg=payload,
+                          payload_com_mm=case.sim_kw.get("payload_com_mm", (0.0, 0.0, 0.0)))
     case.sim_kw["t_end"] = float(res.t[-1])
     cols = res.columns()
+    if case.sim_kw.get("noise") in ("student_t", "drift"):
+        ext = _noisy_ext(res, case.sim_kw["noise"], np.random.default_rng([case.seed, 5]))
+        for a, name in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+            cols[f"ext_{name}"] = ext[:, a]
     meta = {k: str(v) for k, v in res.metadata.items()}
     return Recording(metadata=meta, columns=list(cols), data=cols)
 
@@ -222,6 +338,11 @@ def _param_error(case: Case, d) -> dict[str, float]:
             out[e.name] = float(np.linalg.norm(gv - tv) / np.linalg.norm(tv))
         elif e.name == "pivot_offset":
             out[e.name] = abs(got.params["dz_mm"] - e.params["dz_mm"]) / abs(e.params["dz_mm"])
+        elif e.name == "cyclic_error":
+            leg = next(k for k in e.params if k.startswith("L") and "_" not in k)
+            out[e.name] = max(abs(got.params.get(leg, 0.0) - e.params[leg]) / e.params[leg],
+                              abs(got.params["period_mm"] - e.params["period_mm"])
+                              / e.params["period_mm"])
         elif e.name == "thermal_drift":
             # the identifiable combination: the growth reached at the end of the run
             t_end = case.sim_kw.get("t_end", 1.0)
@@ -252,7 +373,8 @@ def _right_place(e: EffectSpec, d) -> bool:
     if not got:
         return False
     f = got[0]
-    if e.name in ("backlash", "leg_offset", "leg_scale"):
+    if e.name in ("backlash", "leg_offset", "leg_scale", "coulomb_friction",
+                  "approach_hysteresis", "cyclic_error"):
         return set(e.legs) <= set(f.legs)
     if e.name == "joint_position":
         joints = {k.split("_")[0] for k in e.params}
@@ -267,12 +389,23 @@ def run_case(geom: Geometry, case: Case, keep: bool = False) -> Outcome:
     from hexview.diagnose.core import diagnose
 
     t0 = time.perf_counter()
-    rec = {"tracking": _tracking_recording, "survey": _survey_recording,
-           "limits": _limits_recording}[case.kind](geom, case)
+    build = {"tracking": _tracking_recording, "survey": _survey_recording,
+             "limits": _limits_recording, "tracking_ext": _tracking_recording,
+             "unmodelled": _tracking_recording}
+    if case.kind == "nulls":
+        builder = _survey_recording if case.sim_kw["base"] == "survey" else _tracking_recording
+    else:
+        builder = build[case.kind]
+    rec = builder(geom, case)
     d = diagnose(rec, geom)
     found = [f.name for f in d.effects]
     injected = [e.name for e in case.effects]
     detected = bool(injected) and all(_right_place(e, d) for e in case.effects)
+    if case.kind == "unmodelled":
+        i, j, _ = case.sim_kw["coupling"]
+        injected = ["unmodelled"]
+        detected = any(f.name == "unmodelled" and f.legs == [i] and f.extra.get("covariate")
+                       == f"other_leg:{j}:acceleration" for f in d.effects)
     ambiguous = False
     if detected and case.kind == "limits" and any(
             not f.extra.get("identifiable", True) for f in d.effects):
@@ -285,10 +418,17 @@ def run_case(geom: Geometry, case: Case, keep: bool = False) -> Outcome:
             ambiguous = detected = True
             d.effects.append(Finding(case.effects[0].name, params))
     fa = (not injected and bool(found))
-    hb, ha = d.fit.get("heldout_rms_before"), d.fit.get("heldout_rms_after")
+    fit = d.fit
+    if case.kind == "unmodelled":  # the gain of the channel the term lives in
+        fit = d.fit.get("channels", {}).get("encoders", d.fit)
+    hb, ha = fit.get("heldout_rms_before"), fit.get("heldout_rms_after")
     gain = float(hb / ha) if hb and ha else float("nan")
     # an ambiguous case has no well-defined parameter (the data bound it only): not scored
     perr = _param_error(case, d) if detected and not ambiguous else {}
+    if case.kind == "unmodelled" and detected:
+        f = next(f for f in d.effects if f.name == "unmodelled")
+        perr = {"unmodelled": abs(f.params["coefficient"] - case.sim_kw["coupling_gain_s2"])
+                / case.sim_kw["coupling_gain_s2"]}
     if ambiguous:
         d.effects.pop()
     return Outcome(case, found, detected, fa, perr, gain, time.perf_counter() - t0,

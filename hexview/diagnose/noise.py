@@ -13,6 +13,7 @@ __all__ = [
     "excess_windows",
     "excess_z",
     "lag1",
+    "long_run_inflation",
 ]
 
 
@@ -103,6 +104,25 @@ def autocorr_inflation(z: np.ndarray, block: int | None = None) -> float:
     rho = max(0.0, lag1(z))
     ar = (1 + rho) / (1 - rho) if rho < 0.999 else 1e3
     return float(max(1.0, bm, min(ar, 1e3)))
+
+
+def long_run_inflation(z: np.ndarray) -> float:
+    """A conservative variance inflation for slowly varying noise (a drifting metrology):
+    the largest of :func:`autocorr_inflation` and the batch-means ratio with ten blocks, which
+    sees correlation times up to a tenth of the series that √N blocks miss."""
+    z = np.asarray(z, float)
+    if z.ndim == 1:
+        z = z[:, None]
+    out = autocorr_inflation(z)
+    n = z.shape[0]
+    b = n // 10
+    if b >= 2:
+        zz = z[: 10 * b] - z[: 10 * b].mean(axis=0)
+        var = np.mean(zz * zz)
+        if var > 0:
+            means = zz.reshape(10, b, -1).mean(axis=1)
+            out = max(out, float(b * np.mean(means * means) / var))
+    return out
 
 
 def excess_z(z: np.ndarray, inflation: float) -> float:

@@ -25,7 +25,13 @@ from hexview.diagnose.effects import (
     mode_displacement,
     play,
 )
-from hexview.diagnose.honesty import MIN_SHARE, explained_fraction, material, verdict
+from hexview.diagnose.honesty import (
+    CHANNEL_GATE,
+    MIN_SHARE,
+    explained_fraction,
+    material,
+    verdict,
+)
 from hexview.diagnose.noise import (
     autocorr_inflation,
     detect_quantum,
@@ -188,18 +194,29 @@ class _Fitter:
     def loop_known(self) -> bool:
         return self.cmd is not None and self.servo is not None
 
-    def baseline(self, gains: tuple[float, float] | None) -> np.ndarray:
-        """The servo response to the command with the nominal or fitted gains."""
-        if gains is None or not self.loop_known:
+    def baseline(self, gains: tuple[float, float] | None,
+                 friction: np.ndarray | None = None) -> np.ndarray:
+        """The servo response to the command with the nominal or fitted gains and, when
+        given, Coulomb friction in the drives (the loop itself, simulated: friction sticks at
+        rest, which no linear filter reproduces)."""
+        fr = None if friction is None or not np.any(friction > 0) else friction
+        if (gains is None and fr is None) or not self.loop_known:
             return self.u
-        key = (round(gains[0], 9), round(gains[1], 9))
+        key = (None if gains is None else (round(gains[0], 9), round(gains[1], 9)),
+               None if fr is None else tuple(np.round(fr, 9)))
         if key not in self._base:
-            from hexview.sim import ideal_servo_response
+            from hexview.sim import ServoSim
+            from hexview.sim.servo import DynamicEffects
 
             if len(self._base) > 64:
                 self._base.clear()
-            p = self.servo.replace(kp=gains[0], kv=gains[1])  # type: ignore[attr-defined]
-            self._base[key] = np.asarray(ideal_servo_response(self.cmd, 1.0 / self.dt, p))
+            p = self.servo.replace(resolution_mm=0.0, noise_mm=0.0)  # type: ignore[attr-defined]
+            if gains is not None:
+                p = p.replace(kp=gains[0], kv=gains[1])
+            eff = DynamicEffects(friction_mm_s2=np.zeros(6) if fr is None else fr)
+            sim = ServoSim(p, eff)
+            sim.reset(self.cmd[0])
+            self._base[key] = sim.step(self.cmd)
         return self._base[key]
 
     def friction_unit(self, gains: tuple[float, float] | None) -> np.ndarray:
@@ -215,11 +232,8 @@ class _Fitter:
 
     def predicted(self, m: TrackingModel, idx: list[int]) -> np.ndarray:
         """Predicted measured legs minus the nominal baseline, for the columns ``idx``."""
-        base = self.baseline(m.gains)
-        pred = m.response(base, self.dt, idx) - self.u[:, idx]
-        if self.loop_known and np.any(m.friction[idx] > 0):
-            pred = pred + self.friction_unit(m.gains)[:, idx] * m.friction[idx]
-        return pred
+        base = self.baseline(m.gains, m.friction)
+        return m.response(base, self.dt, idx) - self.u[:, idx]
 
     def z(self, m: TrackingModel, legs: list[int] | None = None) -> np.ndarray:
         idx = list(range(6)) if legs is None else legs
@@ -459,6 +473,10 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     # -- blocked cross-validation and the held-out materiality rule ----------------------
     edges = np.linspace(0, len(t), folds + 1).astype(int)
     dropped: dict[str, str] = {}
+    if terms and excess_z(z0, infl0) < CHANNEL_GATE:
+        dropped = {k: f"the channel's excess ({excess_z(z0, infl0):.2g} σ) is below "
+                      f"{CHANNEL_GATE:g} σ" for k in terms}
+        terms, model, delta = [], TrackingModel(), {}
     for _ in range(len(terms) + 1):
         cv_models = []
         for k in range(folds):
