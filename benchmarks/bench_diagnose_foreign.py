@@ -6,7 +6,8 @@ Per case type: recordings, detection (exactly the right effect on the right legs
 nothing else), false alarms on nulls, parameters within 25 %, median/max parameter error,
 median held-out RMS gain, the servo baseline chosen, and what was found. Amplitudes: servo_lag
 1–4 ms, backlash 0.08–0.25 µm ("small", ±2–7 σ) and 0.3–0.8 µm ("large") on one random leg;
-survey leg_offset 0.2–0.6 µm, leg_scale 10–30 ppm, joint_position base dx 2–5 µm.
+survey leg_offset 0.2–0.6 µm, leg_scale 10–30 ppm, joint_position base dx 2–5 µm,
+approach_hysteresis 0.3–0.8 µm full width, cyclic_error 0.3–0.6 µm at a 1–4 mm period.
 """
 
 from __future__ import annotations
@@ -44,6 +45,12 @@ def cases(seed: int) -> list[tuple[str, str, dict | None]]:
         ("survey", "leg_scale", {"name": "leg_scale", f"L{leg}": sign * rng.uniform(10, 30)}),
         ("survey", "joint_position",
          {"name": "joint_position", f"base{leg}_dx": sign * rng.uniform(2e-3, 5e-3)}),
+        ("survey", "approach_hysteresis",
+         {"name": "approach_hysteresis", f"L{leg}": float(rng.uniform(3e-4, 8e-4))}),
+        ("survey", "cyclic_error",
+         {"name": "cyclic_error", "period_mm": float(rng.uniform(1.0, 4.0)),
+          f"L{leg}": float(rng.uniform(3e-4, 6e-4)),
+          f"L{leg}_phase_deg": float(rng.uniform(0, 360))}),
     ]
 
 
@@ -66,13 +73,16 @@ def main() -> None:
                     ok, err = None, None
                     fa = bool(names) or j["mismatch"]["detected"]
                 else:
-                    key, true = next((k, v) for k, v in eff.items() if k != "name")
+                    key, true = next((k, v) for k, v in eff.items()
+                                     if k not in ("name", "period_mm") and "phase" not in k)
                     where = key.split("_")[0] if eff["name"] == "joint_position" else None
                     e0 = j["effects"][0] if len(names) == 1 else None
                     ok = (names == [eff["name"]] and
                           (e0["joints"] == [where] if where else
                            eff["name"] == "servo_lag" or e0["legs"] == [int(key[1:])]))
                     err = abs(e0["params"].get(key, np.nan) / true - 1) if ok else None
+                    if ok and "period_mm" in eff:
+                        err = max(err, abs(e0["params"]["period_mm"] / eff["period_mm"] - 1))
                     fa = None
                 gain = j["fit"]["heldout_rms_before"] / j["fit"]["heldout_rms_after"]
                 rows.setdefault(f"{kind}:{label}", []).append(

@@ -120,6 +120,21 @@ def survey(geom: Geometry, path: Path, effect: dict | None = None, seed: int = 0
                 arr = base if which.startswith("base") else plat
                 arr[j, "xyz".index(axis[1])] += v
             real_geom = geom.replace(base_joints=base, platform_joints=plat)
+        elif name == "approach_hysteresis":
+            # the leg stops half the play short of its command, on the side it came from
+            prev = np.vstack([geom.home_lengths, cmd[:-1]])
+            for key, w in effect.items():
+                if key.startswith("L"):
+                    i = int(key[1:]) - 1
+                    real_len[:, i] -= np.sign(cmd[:, i] - prev[:, i]) * w / 2
+        elif name == "cyclic_error":
+            home = geom.home_lengths
+            for key, a in effect.items():
+                if key.startswith("L") and "_" not in key:
+                    i = int(key[1:]) - 1
+                    ph = np.radians(effect.get(f"{key}_phase_deg", 0.0))
+                    real_len[:, i] += a * np.cos(2 * np.pi * (cmd[:, i] - home[i])
+                                                 / effect["period_mm"] + ph)
         else:
             raise ValueError(name)
     fk = forward_kinematics(real_geom, real_len, seed=poses)

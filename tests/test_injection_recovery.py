@@ -19,6 +19,14 @@ from hexview.effects_file import EffectSpec  # noqa: E402
 from hexview.geometry import default_geometry  # noqa: E402
 
 SEEDS = (0, 1, 2)
+#: the CI subset (the effects added later are covered in test_diagnose_channels.py, one seed
+#: each; the full sweep over every case is benchmarks/bench_diagnose_sweep.py)
+CI_CASES = {
+    "tracking": ("null", "servo_lag", "backlash", "resonance", "backlash+servo_lag"),
+    "survey": ("null", "leg_offset", "leg_scale", "joint_position", "compliance",
+               "thermal_drift", "leg_offset+thermal_drift"),
+    "limits": CASES["limits"],
+}
 
 
 @pytest.fixture(scope="module")
@@ -29,20 +37,20 @@ def geom():
 @pytest.fixture(scope="module")
 def outcomes(geom):
     out = {}
-    for kind, labels in CASES.items():
+    for kind, labels in CI_CASES.items():
         out[kind] = [run_case(geom, draw_case(kind, label, s)) for label in labels
                      for s in SEEDS]
     return out
 
 
-@pytest.mark.parametrize("kind", list(CASES))
+@pytest.mark.parametrize("kind", list(CI_CASES))
 def test_detection_and_parameters(outcomes, kind):
     eff = [o for o in outcomes[kind] if o.case.label != "null"]
     det = [o for o in eff if o.detected]
     rate = len(det) / len(eff)
     table = summarise(outcomes[kind])
     assert rate >= 0.9, table
-    for label in CASES[kind][1:]:
+    for label in CI_CASES[kind][1:]:
         rows = [o for o in eff if o.case.label == label]
         assert sum(o.detected for o in rows) >= len(rows) - 1, (label, table)
     errs = np.array([max(o.param_error.values()) for o in det if o.param_error])

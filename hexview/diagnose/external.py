@@ -41,6 +41,7 @@ AXES = ("x", "y", "z", "rx", "ry", "rz")
 CHUNK = 4096
 HUBER_C = 4.03  # sqrt of the 99 % point of χ²(6): a Gaussian row is down-weighted 1 % of the time
 NOISE_ROWS = 6000  # rows used to estimate the metrology noise covariance
+MIN_ROWS = 20  # fewer ext rows: the excess is reported, no effect is fitted
 N_PERIODS = 600  # scan grid of the cyclic-error period (look-elsewhere charged)
 
 
@@ -235,8 +236,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     # -- metrology noise: residual covariance of the saturated model on a subsample --------
     sub = np.unique(np.linspace(0, n - 1, min(n, NOISE_ROWS)).astype(int))
     gs, e0s = columns(sub)
-    sat = [k for k in labels if not k.startswith(("thermal_drift:", "cyclic_error:"))
-           or k.endswith("tau3")]
+    sat = [k for k in labels if not k.startswith("thermal_drift:") or k.endswith("tau3")]
     p_sat = sum(widths[k] for k in sat)
     cov_pose = np.diag(np.maximum(np.var(e0s, axis=0), 1e-24))
     m = len(sub)
@@ -342,6 +342,11 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
                 sel = swapped
     # backward pass + the materiality rule on held-out data (honesty.py)
     dropped: dict[str, str] = {}
+    if sel and n < MIN_ROWS:
+        # too few rows to estimate the 6×6 metrology covariance and fit effects as well
+        dropped = {k: f"only {n} rows with ext (at least {MIN_ROWS} are needed to estimate the "
+                      "metrology noise and fit effects)" for k in sel}
+        sel = []
     if sel and excess_z(z0, infl) < CHANNEL_GATE:
         # the channel shows no excess over its noise as a whole: nothing is reported
         dropped = {k: f"the channel's excess ({excess_z(z0, infl):.2g} σ) is below "
@@ -547,6 +552,10 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     if dirs_used is None:
         unident.append({"name": "approach_hysteresis", "reason": "every leg approached each "
                         "pose from the same side: the direction is not a covariate here"})
+    if n < MIN_ROWS:
+        unident.append({"name": "all ext-channel effects", "reason": f"only {n} rows with an "
+                        f"external pose: at least {MIN_ROWS} are needed to estimate the "
+                        "metrology noise and fit effects"})
     for nm in too_few:
         unident.append({"name": nm, "reason": f"too few rows ({n}) for its parameters: the "
                         "candidates are limited to a third of the observations"})
@@ -671,4 +680,5 @@ def _unmodelled_finding(tm, channel: str) -> Finding:
     return Finding("unmodelled", params, {"coefficient": tm.sd}, list(c.legs), [],
                    c.explanation, tm.delta_bic,
                    {"channel": channel, "covariate": c.covariate,
-                    "heldout_gain_chi2": tm.heldout_gain, "share_of_excess_left": tm.share})
+                    "heldout_gain_chi2": tm.heldout_gain, "share_of_excess_left": tm.share,
+                    "indistinguishable_from": tm.indistinguishable_from})

@@ -184,7 +184,8 @@ def draw_case(kind: str, label: str, seed: int) -> Case:
 def _noisy_ext(res, how: str, rng: np.random.Generator, every: int = 1) -> np.ndarray:
     """The external pose with another metrology noise: ``student_t`` (3 degrees of freedom,
     the same σ as the simulator's), ``drift`` (white plus a slow Ornstein–Uhlenbeck drift of
-    the same σ, correlation time 30 % of the run), else the simulator's own."""
+    half that σ with a correlation time of 10 % of the run, so that its mean over the run is
+    about as uncertain as the white noise's), else the simulator's own."""
     from hexview.sim.simulate import DEFAULT_EXT_NOISE
 
     if how not in ("student_t", "drift"):
@@ -195,7 +196,7 @@ def _noisy_ext(res, how: str, rng: np.random.Generator, every: int = 1) -> np.nd
     if how == "student_t":
         noise = rng.standard_t(3, real.shape) / np.sqrt(3.0) * sig
     else:
-        tau = 0.3 * max(float(res.t[-1] - res.t[0]), 1e-9)
+        tau = 0.1 * max(float(res.t[-1] - res.t[0]), 1e-9)
         dt = float(np.median(np.diff(res.t))) * every if n > 1 else 1.0
         phi = np.exp(-dt / tau)
         drift = np.zeros_like(real)
@@ -203,7 +204,7 @@ def _noisy_ext(res, how: str, rng: np.random.Generator, every: int = 1) -> np.nd
         drift[0] = rng.normal(0.0, 1.0, 6)
         for k in range(1, n):
             drift[k] = phi * drift[k - 1] + e[k]
-        noise = (rng.normal(0.0, 1.0, real.shape) + drift) * sig
+        noise = (rng.normal(0.0, 1.0, real.shape) + 0.5 * drift) * sig
     return real + noise
 
 
@@ -215,7 +216,20 @@ def _tracking_recording(geom: Geometry, case: Case):
     rng = np.random.default_rng([case.seed, 7])
     kw = case.sim_kw
     duration = kw.get("duration_s", 3.0)
-    t, poses = smooth_moves(rng, duration, 2000.0)
+    if "coupling" in kw:
+        # a multi-sine excursion (each axis its own frequencies) so that the legs'
+        # accelerations are not all alike and a coupling to one of them can be told apart
+        t = np.arange(int(duration * 2000)) / 2000.0
+        amp = np.array([3.0, 3.0, 1.5, 0.4, 0.4, 0.8])
+        env = np.sin(np.pi * t / t[-1]) ** 2  # start and end at rest
+        poses = np.zeros((len(t), 6))
+        for a in range(6):
+            for _ in range(2):
+                f = rng.uniform(0.7, 3.0)
+                poses[:, a] += amp[a] / 2 * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+        poses = (poses - poses[0]) * env[:, None]
+    else:
+        t, poses = smooth_moves(rng, duration, 2000.0)
     every = kw.get("ext_every")
     effects = []
     for e in case.effects:
@@ -239,8 +253,12 @@ def _tracking_recording(geom: Geometry, case: Case):
             cols.pop(k)
     if "coupling" in kw:  # structural cross-coupling: leg i's encoder sees leg j's acceleration
         i, j, snr = kw["coupling"]
-        cmd = cols[f"cmd_L{j}"]
-        acc = np.gradient(np.gradient(cmd, res.t), res.t)
+        from hexview.sim import ideal_servo_response
+
+        # leg j's own acceleration: that of its nominal servo response to the command
+        legs_j = ideal_servo_response(np.column_stack([cols[f"cmd_L{k}"] for k in range(1, 7)]),
+                                      2000.0)[:, j - 1]
+        acc = np.gradient(np.gradient(legs_j, res.t), res.t)
         sigma = 5e-5 / np.sqrt(12.0)
         gain = snr * sigma / max(float(np.sqrt(np.mean(acc ** 2))), 1e-12)
         kw["coupling_gain_s2"] = float(gain)

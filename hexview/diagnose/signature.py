@@ -66,6 +66,8 @@ class SignatureTerm:
     heldout_gain: float
     share: float
     fold_coef: list[float] = field(default_factory=list)  # the fit without each fold
+    #: other covariates that fitted within ΔBIC 6 of this one when it was chosen
+    indistinguishable_from: list[dict] = field(default_factory=list)
 
 
 def _fold_index(n: int, folds: int) -> np.ndarray:
@@ -100,19 +102,23 @@ def search(resid: np.ndarray, candidates: Iterator[Candidate] | list[Candidate],
         return cache[k]
 
     for _ in range(max_terms):
-        basis = np.stack([column(k) for k in chosen], axis=1) if chosen else None
+        # orthonormal basis of the terms already chosen: project them out of each candidate
+        q = np.linalg.qr(np.stack([column(k) for k in chosen], axis=1))[0] if chosen else None
+        cur_flat = cur.ravel()
         best = None
+        scores: list[tuple[float, int]] = []
         for k in range(len(cands)):
             if k in chosen:
                 continue
             x = column(k) if k in cache else np.asarray(to_resid(cands[k].raw()), float).ravel()
-            if basis is not None:  # orthogonalise against the terms already chosen
-                x = x - basis @ np.linalg.lstsq(basis, x, rcond=None)[0]
+            if q is not None:
+                x = x - q @ (q.T @ x)
             xx = float(x @ x)
             if xx <= 1e-300:
                 continue
-            gain = float(x @ cur.ravel()) ** 2 / xx
+            gain = float(x @ cur_flat) ** 2 / xx
             dbic = -gain / infl + np.log(n_obs / infl) + 2.0 * np.log(max(cands[k].scan, 1))
+            scores.append((dbic, k))
             if best is None or dbic < best[0]:
                 best = (dbic, k)
         if best is None or best[0] > -margin:
@@ -143,7 +149,11 @@ def search(resid: np.ndarray, candidates: Iterator[Candidate] | list[Candidate],
             break
         chosen = trial
         cur = after.reshape(resid.shape)
-        terms.append(SignatureTerm(cands[k], float(coef[-1]), 0.0, float(best[0]), gain_h, share))
+        ties = [{"covariate": cands[j].covariate, "legs": cands[j].legs,
+                 "delta_bic_vs_chosen": float(d - best[0])}
+                for d, j in sorted(scores) if j != k and d - best[0] < 6.0][:5]
+        terms.append(SignatureTerm(cands[k], float(coef[-1]), 0.0, float(best[0]), gain_h, share,
+                                   indistinguishable_from=ties))
     if chosen:  # final joint coefficients and their standard errors
         a = np.stack([column(j) for j in chosen], axis=1)
         b = resid.ravel()
@@ -192,8 +202,8 @@ def _unit_scale(x: np.ndarray) -> float:
 
 
 def tracking_candidates(t: np.ndarray, u: np.ndarray, dt: float,
-                        legs: list[int] | None = None, step_grid: int = 24,
-                        period_grid: int = 30) -> list[Candidate]:
+                        legs: list[int] | None = None, step_grid: int = 12,
+                        period_grid: int = 12) -> list[Candidate]:
     """Covariates for the encoder channel (residual ``meas − model``). ``u`` is the
     baseline leg motion (n, 6), mm; ``legs`` limits the legs searched (1-based)."""
     n = u.shape[0]
