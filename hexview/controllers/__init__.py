@@ -41,21 +41,53 @@ __all__ = [
     "Watchdog",
     "approach",
     "connect_url",
+    "parse_url",
     "resample",
     "stream_in_background",
     "stream_trajectory",
 ]
 
 
+#: scheme -> (module, class, default port)
+_SCHEMES = {
+    "pi": ("hexview.controllers.pi", "PIController", 50000),
+    "sym": ("hexview.controllers.symetrie", "SymetrieController", 23),
+    "acs": ("hexview.controllers.acs", "ACSController", 701),
+}
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """``scheme://HOST[:PORT]`` → (scheme, host, port), the port defaulting per scheme.
+
+    Raises
+    ------
+    ValueError
+        For an unknown scheme, a missing host or a bad port.
+    """
+    scheme, sep, rest = url.partition("://")
+    if not sep or scheme not in _SCHEMES:
+        raise ValueError(f"unknown controller {url!r}: use sim://, pi://HOST[:PORT], "
+                         "sym://HOST[:PORT] or acs://HOST[:PORT]")
+    host, _, port = rest.strip("/").partition(":")
+    if not host:
+        raise ValueError(f"{url!r}: need {scheme}://HOST[:PORT]")
+    try:
+        port_n = int(port) if port else _SCHEMES[scheme][2]
+    except ValueError:
+        raise ValueError(f"{url!r}: port must be a number") from None
+    return scheme, host, port_n
+
+
 def connect_url(url: str, geometry, **options):  # noqa: ANN001, ANN201 - thin factory
-    """An adapter for ``sim://`` or ``pi://HOST[:PORT]`` (not yet connected).
+    """An adapter for ``sim://``, ``pi://``, ``sym://`` or ``acs://HOST[:PORT]`` (not yet
+    connected). Default ports: PI 50000, Symétrie 23 (telnet), ACS 701.
 
     Parameters
     ----------
     url : str
     geometry : Geometry
     **options
-        Passed to the adapter (``limits``, ``velocity`` …).
+        Passed to the adapter (``limits``, ``velocity``, ``timeout`` …).
 
     Raises
     ------
@@ -66,16 +98,8 @@ def connect_url(url: str, geometry, **options):  # noqa: ANN001, ANN201 - thin f
         from hexview.controllers.simulated import SimulatedController
 
         return SimulatedController(geometry, **options)
-    if url.startswith("pi://"):
-        rest = url[len("pi://"):].strip("/")
-        host, _, port = rest.partition(":")
-        if not host:
-            raise ValueError(f"{url!r}: need pi://HOST[:PORT]")
-        try:
-            port_n = int(port) if port else 50000
-        except ValueError:
-            raise ValueError(f"{url!r}: port must be a number") from None
-        from hexview.controllers.pi import PIController
+    import importlib
 
-        return PIController(geometry, host, port_n, **options)
-    raise ValueError(f"unknown controller {url!r}: use sim:// or pi://HOST[:PORT]")
+    scheme, host, port = parse_url(url)
+    module, cls, _ = _SCHEMES[scheme]
+    return getattr(importlib.import_module(module), cls)(geometry, host, port, **options)
