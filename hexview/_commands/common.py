@@ -39,6 +39,20 @@ def geometry_from_args(args: argparse.Namespace) -> Geometry:
     return geom
 
 
+def geometry_metadata(geometry: Path | None, out: Path | None) -> str:
+    """The ``geometry`` metadata of a recording written to ``out``: the geometry file's path
+    relative to the recording's folder when possible (DESIGN.md §3), else absolute; the
+    bundled default when ``geometry`` is None."""
+    from hexview.geometry import default_geometry_path
+
+    src = Path(geometry) if geometry else default_geometry_path()
+    out_dir = (out or Path(".")).resolve().parent
+    try:
+        return str(src.resolve().relative_to(out_dir))
+    except ValueError:
+        return str(src.resolve())
+
+
 def parse_six(text: str, what: str) -> tuple[float, ...]:
     """'a,b,c,d,e,f' → six floats (or one value repeated six times)."""
     try:

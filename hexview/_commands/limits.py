@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from hexview._commands.common import UserError, add_geometry_options, geometry_from_args, print_json
 
@@ -20,6 +21,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--paper", action="store_true", help="the paper's bracket and 8 halvings")
     p.add_argument("--pivot", metavar="X,Y,Z", help="rotate about this point (platform frame, "
                    "mm from the default pivot), like a controller's settable pivot")
+    p.add_argument("--controller", metavar="URL",
+                   help="also ask this controller's own validity check along each axis "
+                   "(sym://HOST[:PORT] C_VALID_PTP, pi://HOST[:PORT] VMO?); nothing moves")
+    p.add_argument("--out", type=Path, metavar="REC.csv",
+                   help="with --controller: write the controller's limits as a limits "
+                   "recording for hexview diagnose")
+    p.add_argument("--timeout", type=float, default=1.0, metavar="S",
+                   help="with --controller: I/O timeout of one exchange, s (default 1)")
     p.set_defaults(func=run)
 
 
@@ -27,6 +36,10 @@ def run(args: argparse.Namespace) -> int:
     from hexview.limits import PAPER_SETTINGS, axis_limits, format_like_paper, limits_to_json
 
     geom = geometry_from_args(args)
+    if args.controller:
+        return _run_controller(args, geom)
+    if args.out:
+        raise UserError("--out needs --controller (hexview's own limits are not a recording)")
     pivot = None
     if args.pivot:
         try:
@@ -59,4 +72,68 @@ def run(args: argparse.Namespace) -> int:
             f"leg {lim.max_leg} {lim.max_constraint}" if lim.max_bounded else "none in bracket",
         )
     Console().print(table)
+    return 0
+
+
+def _run_controller(args: argparse.Namespace, geom) -> int:  # noqa: ANN001 - a Geometry
+    """Ask the controller's validity check along each axis and compare with hexview's."""
+    from hexview._commands.common import geometry_metadata
+    from hexview.controllers import ControllerFault, connect_url
+    from hexview.controllers.validity import controller_axis_limits, write_limits_recording
+    from hexview.limits import axis_limits
+
+    if args.paper or args.pivot:
+        raise UserError("--controller asks the controller about its own pivot; "
+                        "--paper and --pivot do not apply")
+    if args.controller.startswith(("sim", "acs")):
+        raise UserError(f"{args.controller}: this controller has no workspace check of its own "
+                        "(use sym:// or pi://)")
+    try:
+        ctl = connect_url(args.controller, geom, timeout=args.timeout)
+    except (ValueError, ImportError) as exc:
+        raise UserError(str(exc)) from None
+    try:
+        ctl.connect()
+    except Exception as exc:  # noqa: BLE001 - the user's network / URL to fix
+        raise UserError(f"cannot connect to {args.controller}: {exc}") from None
+    try:
+        ours = axis_limits(geom)
+        theirs = controller_axis_limits(ctl.move_possible)
+    except ControllerFault as exc:
+        raise UserError(f"{args.controller}: {exc}") from None
+    except ValueError as exc:
+        raise UserError(f"{args.controller}: {exc}") from None
+    finally:
+        ctl.disconnect()
+    if args.out:
+        meta = {"controller": ctl.describe(), "geometry": geometry_metadata(args.geometry,
+                                                                              args.out),
+                "stroke": f"{geom.stroke:g}"}
+        write_limits_recording(args.out, theirs, meta)
+    if args.json:
+        print_json({a: {"controller_min": c.min, "controller_max": c.max,
+                        "hexview_min": ours[a].min, "hexview_max": ours[a].max,
+                        "min_bounded": c.min_bounded, "max_bounded": c.max_bounded,
+                        "unit": c.unit} for a, c in theirs.items()})
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{ctl.describe()} vs {geom.name} (stroke ±{geom.stroke:g} mm)")
+    for col in ("axis", "controller min", "controller max", "hexview min", "hexview max",
+                "Δmin", "Δmax", "unit"):
+        table.add_column(col, justify="left" if col in ("axis", "unit") else "right")
+
+    def fmt(v: float, bounded: bool = True) -> str:
+        return f"{v:.3f}" if bounded else f">{v:.0f}"
+
+    for a, c in theirs.items():
+        h = ours[a]
+        table.add_row(a, fmt(c.min, c.min_bounded), fmt(c.max, c.max_bounded),
+                      f"{h.min:.3f}", f"{h.max:.3f}", f"{c.min - h.min:+.3f}",
+                      f"{c.max - h.max:+.3f}", c.unit)
+    Console().print(table)
+    queries = sum(c.queries for c in theirs.values())
+    print(f"{queries} validity queries, no motion" +
+          (f"; limits recording {args.out}" if args.out else ""))
     return 0

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hexview._commands.common import add_geometry_options, geometry_from_args
+from hexview._commands.common import add_geometry_options, geometry_from_args, geometry_metadata
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -104,11 +104,7 @@ def run(args: argparse.Namespace) -> int:
                 return 1
         meta = {"source": str(args.trajectory)}
         if args.geometry:
-            out_dir = (args.out or Path(".")).resolve().parent
-            try:
-                meta["geometry"] = str(Path(args.geometry).resolve().relative_to(out_dir))
-            except ValueError:
-                meta["geometry"] = str(Path(args.geometry).resolve())
+            meta["geometry"] = geometry_metadata(args.geometry, args.out)
         result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta, realtime=realtime,
                             watchdog_timeout=args.watchdog)
     except ControllerFault as exc:
