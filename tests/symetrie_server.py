@@ -27,10 +27,10 @@ from __future__ import annotations
 import re
 import select
 import socket
-import threading
 import time
 
 import numpy as np
+from loopback_server import LoopbackServer
 from scipy.spatial.transform import Rotation
 
 from hexview.constraints import raw_margins
@@ -61,7 +61,7 @@ def _pose(t: np.ndarray) -> np.ndarray:
     return np.concatenate([t[:3, 3], Rotation.from_matrix(t[:3, :3]).as_euler("xyz", True)])
 
 
-class SymetrieEmulator:
+class SymetrieEmulator(LoopbackServer):
     """Threaded telnet/gpascii server on 127.0.0.1 (port 0 = a free one); a context manager.
 
     Parameters
@@ -78,8 +78,8 @@ class SymetrieEmulator:
     def __init__(self, geometry: Geometry, factory_limits=None, speed=(50.0, 25.0),
                  password: str = "deltatau", drop_after_moves: int | None = None,
                  port: int = 0) -> None:
+        super().__init__(port, tick_s=0.002)
         self.geometry = geometry
-        self.lock = threading.RLock()
         self.pos = np.zeros(6)
         self._start = np.zeros(6)
         self.target = np.zeros(6)
@@ -104,51 +104,9 @@ class SymetrieEmulator:
         self._pending: str | None = None
         self.moves = 0
         self.valid_queries = 0
-        self.log: list[tuple[int, str]] = []
-        self.connections = 0
-        self._clients: list[socket.socket] = []
-        self._stalled: set[int] = set()
-        self._live: set[int] = set()
-        self._stop = threading.Event()
-        self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._listener.bind(("127.0.0.1", port))
-        self._listener.listen(4)
-        self._listener.settimeout(0.05)
-        self.host, self.port = self._listener.getsockname()
-        self._threads = [threading.Thread(target=self._accept_loop, daemon=True),
-                         threading.Thread(target=self._tick_loop, daemon=True)]
-        for t in self._threads:
-            t.start()
+        self.start()
 
-    # -- life cycle & hooks ----------------------------------------------------------------
-    def __enter__(self) -> SymetrieEmulator:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        self._stop.set()
-        self.drop_connections()
-        for t in self._threads:
-            t.join(timeout=2.0)
-        self._listener.close()
-
-    def drop_connections(self) -> None:
-        with self.lock:
-            clients, self._clients = self._clients, []
-        for c in clients:
-            try:
-                c.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
-            c.close()
-
-    def stall_connections(self) -> None:
-        with self.lock:
-            self._stalled |= self._live
-
+    # -- hooks -----------------------------------------------------------------------------
     def raise_fault(self, code: int = 26) -> None:
         """An error on the controller (26 = fatal following error): stop, latch it."""
         with self.lock:
@@ -159,10 +117,6 @@ class SymetrieEmulator:
         with self.lock:
             self.estop = True
             self._halt()
-
-    def lines(self) -> list[str]:
-        with self.lock:
-            return [s for _, s in self.log]
 
     @property
     def moving(self) -> bool:
@@ -370,32 +324,17 @@ class SymetrieEmulator:
         return -30
 
     # -- threads ---------------------------------------------------------------------------
-    def _tick_loop(self) -> None:
-        while not self._stop.wait(0.002):
-            with self.lock:
-                if self._pending is not None:
-                    name, self._pending = self._pending, None
-                    self.c_cmd = self._execute(name)
-                if self._duration > 0:
-                    s = min(1.0, (time.monotonic() - self._t_move) / self._duration)
-                    self.pos = self._start + s * (self.target - self._start)
-                    if s >= 1.0:
-                        self._duration = 0.0
-                else:
-                    self.pos = self.target.copy()
-
-    def _accept_loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._listener.accept()
-            except (TimeoutError, OSError):
-                continue
-            with self.lock:
-                self.connections += 1
-                cid = self.connections
-                self._clients.append(conn)
-                self._live.add(cid)
-            threading.Thread(target=self._client_loop, args=(conn, cid), daemon=True).start()
+    def _tick(self) -> None:
+        if self._pending is not None:
+            name, self._pending = self._pending, None
+            self.c_cmd = self._execute(name)
+        if self._duration > 0:
+            s = min(1.0, (time.monotonic() - self._t_move) / self._duration)
+            self.pos = self._start + s * (self.target - self._start)
+            if s >= 1.0:
+                self._duration = 0.0
+        else:
+            self.pos = self.target.copy()
 
     @staticmethod
     def _strip_iac(data: bytes) -> bytes:
@@ -408,50 +347,38 @@ class SymetrieEmulator:
             i += 1
         return bytes(out)
 
-    def _client_loop(self, conn: socket.socket, cid: int) -> None:
+    def _serve(self, conn: socket.socket, cid: int) -> None:
         buf = b""
         stage = "login"
-        try:
-            conn.sendall(b"\xff\xfd\x18\xff\xfb\x01" + b"ppmac login: ")
-            while not self._stop.is_set():
-                ready, _, _ = select.select([conn], [], [], 0.05)
-                if not ready or cid in self._stalled:
-                    continue
-                data = conn.recv(4096)
-                if not data:
-                    break
-                buf += self._strip_iac(data)
-                while b"\n" in buf:
-                    raw, buf = buf.split(b"\n", 1)
-                    line = raw.decode("ascii", errors="replace").strip()
-                    if stage == "login":
-                        conn.sendall(b"Password: ")
-                        stage = "password"
-                    elif stage == "password":
-                        if line != self.password:
-                            conn.sendall(b"\r\nLogin incorrect\r\nppmac login: ")
-                            stage = "login"
-                            continue
-                        conn.sendall(b"\r\nroot@ppmac:/opt/ppmac# ")
-                        stage = "shell"
-                    elif stage == "shell":
-                        if line.startswith("gpascii"):
-                            conn.sendall(b"STDIN Open for ASCII Input\r\n" + ACK.encode())
-                            stage = "gpascii"
-                        else:
-                            conn.sendall(b"root@ppmac:/opt/ppmac# ")
-                    elif line == "echo7":
-                        conn.sendall(ACK.encode())
-                    elif line:
-                        conn.sendall(self.handle_line(cid, line).encode())
-        except OSError:
-            pass
-        finally:
-            with self.lock:
-                if conn in self._clients:
-                    self._clients.remove(conn)
-                self._live.discard(cid)
-            try:
-                conn.close()
-            except OSError:
-                pass
+        conn.sendall(b"\xff\xfd\x18\xff\xfb\x01" + b"ppmac login: ")
+        while not self._stop.is_set():
+            ready, _, _ = select.select([conn], [], [], 0.05)
+            if not ready or self.stalled(cid):
+                continue
+            data = conn.recv(4096)
+            if not data:
+                break
+            buf += self._strip_iac(data)
+            while b"\n" in buf:
+                raw, buf = buf.split(b"\n", 1)
+                line = raw.decode("ascii", errors="replace").strip()
+                if stage == "login":
+                    conn.sendall(b"Password: ")
+                    stage = "password"
+                elif stage == "password":
+                    if line != self.password:
+                        conn.sendall(b"\r\nLogin incorrect\r\nppmac login: ")
+                        stage = "login"
+                        continue
+                    conn.sendall(b"\r\nroot@ppmac:/opt/ppmac# ")
+                    stage = "shell"
+                elif stage == "shell":
+                    if line.startswith("gpascii"):
+                        conn.sendall(b"STDIN Open for ASCII Input\r\n" + ACK.encode())
+                        stage = "gpascii"
+                    else:
+                        conn.sendall(b"root@ppmac:/opt/ppmac# ")
+                elif line == "echo7":
+                    conn.sendall(ACK.encode())
+                elif line:
+                    conn.sendall(self.handle_line(cid, line).encode())

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
+from controller_support import before_send, wait_until
 from symetrie_server import SymetrieEmulator
 
 from hexview.controllers import ControllerFault, ControllerState, FaultKind, connect_url
@@ -13,7 +12,6 @@ from hexview.controllers._frames import object_in_user, pose_from_object_in_user
 from hexview.controllers.symetrie import SymetrieController, decode_validation
 from hexview.kinematics import leg_lengths
 from hexview.recording import read_recording
-from hexview.trajectory import certify, plan
 
 USER = np.array([1.0, -2.0, 30.0, 0.5, -1.0, 20.0])
 OBJECT = np.array([0.0, 5.0, 12.0, 2.0, 0.0, -10.0])
@@ -31,21 +29,6 @@ def sym(classic, emu):
     ctl.connect()
     yield ctl
     ctl.disconnect()
-
-
-@pytest.fixture(scope="module")
-def short_vt(classic):
-    traj = plan([[0] * 6, [2.0, -1.0, 0.5, 0.3, -0.2, 0.5], [0] * 6])
-    return certify(classic, traj)
-
-
-def _wait(pred, timeout: float = 3.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.005)
-    return pred()
 
 
 def test_frame_mapping_round_trips_and_matches_an_independent_implementation(classic):
@@ -99,7 +82,7 @@ def test_move_and_readbacks_in_both_frames(classic, emu):
                             object_frame=OBJECT) as ctl:
         pose = np.array([0.3, -0.2, 0.1, 0.05, -0.04, 0.1])
         ctl.send_setpoint(pose, 0.0)
-        assert _wait(lambda: not emu.moving)
+        assert wait_until(lambda: not emu.moving)
         # the move went out in the user/object frames, the machine ends at hexview's pose
         move = [s for s in emu.lines() if s.endswith("C_MOVE_PTP")][-1]
         sent = [float(v.split("=")[1]) for v in move.split()[1:7]]
@@ -113,7 +96,7 @@ def test_move_and_readbacks_in_both_frames(classic, emu):
 def test_single_move_feedback(sym, emu, classic):
     pose = np.array([0.2, -0.1, 0.05, 0.05, -0.02, 0.1])
     sym.send_setpoint(pose, 0.0)
-    assert _wait(lambda: not emu.moving)
+    assert wait_until(lambda: not emu.moving)
     fb = sym.read_feedback()
     np.testing.assert_allclose(fb.meas_pose, pose, atol=1e-9)
     np.testing.assert_allclose(fb.meas_legs, leg_lengths(classic, pose), atol=1e-9)
@@ -135,13 +118,13 @@ def test_validate_asks_the_controller(sym, emu):
     assert names == ["user workspace limits"]
 
 
-def test_setpoint_refused_by_the_controller_before_it_moves(classic, short_vt):
+def test_setpoint_refused_by_the_controller_before_it_moves(classic, small_vt):
     other = classic.replace(stroke=0.5)  # the controller's own model is much tighter
     with SymetrieEmulator(other, speed=(200.0, 100.0)) as emu:
         ctl = SymetrieController(classic, emu.host, emu.port)
         ctl.connect()
         try:
-            res = ctl.stream(short_vt, rate_hz=20.0, realtime=False)
+            res = ctl.stream(small_vt, rate_hz=20.0, realtime=False)
             assert not res.completed
             f = res.fault
             assert f.kind is FaultKind.SETPOINT_LIMIT and "C_VALID_PTP" in f.message
@@ -153,9 +136,9 @@ def test_setpoint_refused_by_the_controller_before_it_moves(classic, short_vt):
             ctl.disconnect()
 
 
-def test_stream_records_every_setpoint(sym, emu, short_vt, tmp_path):
+def test_stream_records_every_setpoint(sym, emu, small_vt, tmp_path):
     out = tmp_path / "rec.csv"
-    res = sym.stream(short_vt, rate_hz=20.0, out=out, realtime=False)
+    res = sym.stream(small_vt, rate_hz=20.0, out=out, realtime=False)
     assert res.completed, res.summary()
     rec = read_recording(out)
     assert len(rec) == res.sent == res.rows
@@ -164,17 +147,17 @@ def test_stream_records_every_setpoint(sym, emu, short_vt, tmp_path):
     valid = [s for s in emu.lines() if s.endswith("C_VALID_PTP")]
     assert len(moves) == len(valid) == res.sent
     assert np.nanmax(np.abs(rec.meas_legs - rec.cmd_legs)) < 0.5
-    assert _wait(lambda: not emu.moving)
+    assert wait_until(lambda: not emu.moving)
     np.testing.assert_allclose(sym.read_feedback().meas_pose, np.zeros(6), atol=1e-9)
 
 
-def test_dropped_connection_mid_stream_stops_and_leaves_a_recording(classic, short_vt,
+def test_dropped_connection_mid_stream_stops_and_leaves_a_recording(classic, small_vt,
                                                                     tmp_path):
     with SymetrieEmulator(classic, speed=(200.0, 100.0), drop_after_moves=10) as emu:
         ctl = SymetrieController(classic, emu.host, emu.port, timeout=2.0)
         ctl.connect()
         out = tmp_path / "drop.csv"
-        res = ctl.stream(short_vt, rate_hz=20.0, out=out, realtime=False)
+        res = ctl.stream(small_vt, rate_hz=20.0, out=out, realtime=False)
         try:
             assert not res.completed and res.sent == 9
             assert res.fault.kind is FaultKind.CONNECTION_LOST
@@ -190,18 +173,9 @@ def test_dropped_connection_mid_stream_stops_and_leaves_a_recording(classic, sho
             ctl.disconnect()
 
 
-def test_controller_fault_mid_stream_latches_and_clears_on_reset(sym, emu, short_vt):
-    orig = sym._send
-    count = {"n": 0}
-
-    def send(pose, t):
-        count["n"] += 1
-        if count["n"] == 5:
-            emu.raise_fault(26)
-        orig(pose, t)
-
-    sym._send = send
-    res = sym.stream(short_vt, rate_hz=20.0, realtime=False)
+def test_controller_fault_mid_stream_latches_and_clears_on_reset(sym, emu, small_vt):
+    before_send(sym, 5, lambda: emu.raise_fault(26))
+    res = sym.stream(small_vt, rate_hz=20.0, realtime=False)
     assert not res.completed
     assert res.fault.kind is FaultKind.CONTROLLER_ERROR
     assert "error" in res.fault.message
@@ -211,7 +185,7 @@ def test_controller_fault_mid_stream_latches_and_clears_on_reset(sym, emu, short
 
 def test_home_and_stop(sym, emu):
     sym.send_setpoint(np.array([0.3, 0, 0, 0, 0, 0]), 0.0)
-    assert _wait(lambda: not emu.moving)
+    assert wait_until(lambda: not emu.moving)
     sym.home(timeout=5.0)
     np.testing.assert_allclose(emu.pos, np.zeros(6), atol=1e-12)
     sym.stop()

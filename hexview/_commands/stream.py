@@ -12,7 +12,7 @@ from hexview._commands.common import add_geometry_options, geometry_from_args, g
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "stream",
-        help="stream a validated trajectory to a controller (sim:// or pi://HOST:PORT)",
+        help="stream a validated trajectory to a controller (sim://, pi://, sym://, acs://)",
         description="Validate TRAJ.csv for the geometry, connect to the controller, stream the "
         "trajectory with every setpoint re-checked by the adapter (stroke, inclination, leg "
         "speed), a watchdog, and a recording (DESIGN.md §3) fsync'ed once per block. Ctrl-C "
@@ -21,12 +21,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("trajectory", type=Path, metavar="TRAJ.csv",
                    help="trajectory CSV (t, cmd_x..cmd_rz), e.g. from hexview plan")
     p.add_argument("--controller", default="sim://", metavar="URL",
-                   help="sim:// (simulated servo) or pi://HOST[:PORT] (PI C-887, default port "
-                   "50000); default sim://")
+                   help="sim:// (simulated servo), pi://HOST[:PORT] (PI C-887, port 50000), "
+                   "sym://HOST[:PORT] (Symétrie Alpha+, telnet 23) or acs://HOST[:PORT] (ACS "
+                   "SPiiPlus, 701); default sim://")
     p.add_argument("--out", type=Path, metavar="REC.csv", help="recording CSV to write")
     add_geometry_options(p)
     p.add_argument("--rate", type=float, metavar="HZ",
-                   help="setpoint rate (default: 50 Hz for pi://, 1000 Hz for sim://)")
+                   help="setpoint rate (default: 1000 Hz for sim:// and acs://, 50 Hz for "
+                   "pi://, 10 Hz for sym://)")
     p.add_argument("--max-leg-speed", type=float, default=10.0, metavar="MM_S",
                    help="safety limit on leg speed between setpoints, mm/s (default 10)")
     p.add_argument("--leg-velocity", type=float, metavar="MM_S",
@@ -34,9 +36,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--watchdog", type=float, metavar="S",
                    help="stop if no setpoint for this long, s (default max(0.25, 10/rate))")
     p.add_argument("--velocity", type=float, default=10.0, metavar="MM_S",
-                   help="pi://: system velocity VLS set at connect, mm/s (default 10)")
+                   help="pi://: VLS; sym://: C_CFG_SPEED (mm/s and deg/s); acs://: VEL of "
+                   "PTP moves; set at connect, mm/s (default 10)")
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
-                   help="pi://: I/O timeout of one GCS exchange, s (default 1)")
+                   help="network controllers: I/O timeout of one exchange, s (default 1)")
     p.add_argument("--approach", action="store_true",
                    help="first move slowly from where the machine is to the trajectory's start")
     p.add_argument("--realtime", action="store_true",
@@ -56,7 +59,10 @@ def run(args: argparse.Namespace) -> int:
     if args.max_leg_speed is not None and not args.max_leg_speed > 0:
         raise UserError("--max-leg-speed must be > 0")
     is_sim = args.controller.startswith("sim")
-    rate = args.rate or (1000.0 if is_sim else 50.0)
+    scheme = args.controller.partition("://")[0]
+    rate = args.rate or {"sim": 1000.0, "acs": 1000.0, "sym": 10.0}.get(scheme, 50.0)
+    # ACS: the controller interpolates a buffered path; read feedback at about 50 Hz
+    feedback_every = max(1, round(rate / 50.0)) if scheme == "acs" else 1
     if not rate > 0:
         raise UserError("--rate must be > 0")
     try:
@@ -106,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         if args.geometry:
             meta["geometry"] = geometry_metadata(args.geometry, args.out)
         result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta, realtime=realtime,
-                            watchdog_timeout=args.watchdog)
+                            watchdog_timeout=args.watchdog, feedback_every=feedback_every)
     except ControllerFault as exc:
         say(f"hexview stream: {exc}", file=sys.stderr)
         return 1

@@ -13,9 +13,7 @@ stays a plain character stream.
 
 from __future__ import annotations
 
-import select
-import socket
-import time
+from hexview.controllers._net import TcpLink
 
 __all__ = ["ACK", "GpasciiError", "GpasciiLink"]
 
@@ -27,7 +25,7 @@ class GpasciiError(RuntimeError):
     """The interpreter answered ``error #…`` to a line."""
 
 
-class GpasciiLink:
+class GpasciiLink(TcpLink):
     """One telnet connection running ``gpascii -2``.
 
     Parameters
@@ -43,25 +41,12 @@ class GpasciiLink:
 
     def __init__(self, host: str, port: int = 23, timeout: float = 1.0,
                  user: str | None = "root", password: str = "deltatau") -> None:
-        self.host, self.port = host, int(port)
-        self.timeout = float(timeout)
+        super().__init__(host, port, timeout)
         self.user, self.password = user, password
-        self._sock: socket.socket | None = None
-        self._buf = b""
 
-    @property
-    def is_open(self) -> bool:
-        return self._sock is not None
-
-    # -- life cycle ----------------------------------------------------------------------------
     def open(self) -> None:
         """Connect, log in and start ``gpascii -2`` with ``echo7``."""
-        try:
-            self._sock = socket.create_connection((self.host, self.port), self.timeout)
-        except OSError as exc:
-            raise ConnectionError(f"cannot connect to {self.host}:{self.port}: {exc}") from exc
-        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._buf = b""
+        self._connect_socket()
         try:
             if self.user is not None:
                 self._read_until(b"login: ")
@@ -76,25 +61,6 @@ class GpasciiLink:
         except Exception:
             self.close()
             raise
-
-    def close(self) -> None:
-        sock, self._sock = self._sock, None
-        if sock is None:
-            return
-        try:
-            sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        sock.close()
-
-    def abort(self) -> None:
-        """Shut the socket down under a blocked call (which then fails at once)."""
-        sock = self._sock
-        if sock is not None:
-            try:
-                sock.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
 
     # -- exchanges -----------------------------------------------------------------------------
     def exchange(self, line: str) -> list[str]:
@@ -127,39 +93,18 @@ class GpasciiLink:
             raise ConnectionError(f"{line!r}: not numbers: {ans!r}") from None
 
     # -- bytes ---------------------------------------------------------------------------------
-    def _write(self, data: bytes) -> None:
-        if self._sock is None:
-            raise ConnectionError(f"{self.host}:{self.port}: not connected")
-        try:
-            self._sock.sendall(data)
-        except OSError as exc:
-            raise ConnectionError(f"connection to {self.host}:{self.port} lost: {exc}") from exc
-
     def _read_until(self, end: bytes) -> bytes:
-        deadline = time.monotonic() + self.timeout
-        while True:
+        def take() -> bytes | None:
             k = self._buf.find(end)
-            if k >= 0:
-                out, self._buf = self._buf[: k + len(end)], self._buf[k + len(end):]
-                return out
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"{self.host}:{self.port}: no answer within "
-                                   f"{self.timeout:g} s (waiting for {end!r})")
-            sock = self._sock
-            if sock is None:
-                raise ConnectionError(f"{self.host}:{self.port}: not connected")
-            try:
-                ready, _, _ = select.select([sock], [], [], left)
-                data = sock.recv(4096) if ready else None
-            except (OSError, ValueError) as exc:
-                raise ConnectionError(f"connection to {self.host}:{self.port} lost: {exc}") \
-                    from exc
-            if data is None:
-                continue
-            if not data:
-                raise ConnectionError(f"connection to {self.host}:{self.port} closed by peer")
-            self._buf += self._strip_telnet(data)
+            if k < 0:
+                return None
+            out, self._buf = self._buf[: k + len(end)], self._buf[k + len(end):]
+            return out
+
+        return self._read_until_found(take, f"waiting for {end!r}")
+
+    def _received(self, data: bytes) -> bytes:
+        return self._strip_telnet(data)
 
     def _strip_telnet(self, data: bytes) -> bytes:
         """Remove telnet commands from ``data``, refusing every option offered."""

@@ -401,6 +401,15 @@ class ControllerAdapter(ABC):
     def _home(self, timeout: float) -> None:
         raise NotImplementedError(f"{type(self).__name__} cannot home")
 
+    def _begin_stream(self, rate_hz: float) -> None:
+        """Hook: a stream of setpoints ``1 / rate_hz`` s apart starts (default: nothing; ACS
+        opens a segmented path here)."""
+        return None
+
+    def _end_stream(self) -> None:
+        """Hook: the last setpoint of a stream was sent (default: nothing)."""
+        return None
+
     @abstractmethod
     def _connect(self) -> None: ...
 

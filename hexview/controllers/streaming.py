@@ -311,6 +311,7 @@ class Streamer:
         ctl._streaming = True
         try:
             ctl._guard(ctl._prime)  # the speed check starts from where the machine is now
+            ctl._guard(lambda: ctl._begin_stream(self.rate_hz))
             if self.watchdog_timeout > 0:
                 dog = Watchdog(ctl, self.watchdog_timeout, on_trip=self._wake.set).start()
             for k, (t, pose) in enumerate(source):
@@ -339,6 +340,8 @@ class Streamer:
                 last_row = row
                 if writer is not None:
                     writer.write(row)
+            if ctl.fault is None:
+                ctl._guard(ctl._end_stream)
         except ControllerFault as exc:
             fault = exc.fault
         except KeyboardInterrupt:

@@ -26,7 +26,7 @@ import numpy as np
 
 from hexview.controllers._frames import object_in_user, pose_from_object_in_user
 from hexview.controllers._gpascii import GpasciiError, GpasciiLink
-from hexview.controllers._stopping import stop_here_or_reconnect
+from hexview.controllers._net import Refused, stop_here_or_reconnect
 from hexview.controllers.base import ControllerAdapter, FaultKind, Feedback
 from hexview.controllers.safety import SafetyLimits
 from hexview.geometry import Geometry
@@ -70,12 +70,6 @@ class SymetrieError(RuntimeError):
     def __init__(self, message: str, code: int | None = None) -> None:
         super().__init__(message)
         self.code = code
-
-
-class _Refused(Exception):
-    def __init__(self, message: str, detail: dict) -> None:
-        super().__init__(message)
-        self.detail = detail
 
 
 class SymetrieController(ControllerAdapter):
@@ -270,7 +264,7 @@ class SymetrieController(ControllerAdapter):
             bits = int(self.command("C_VALID_PTP", [1, 0, *values], result=1)[0])
             if bits:
                 names = decode_validation(bits)
-                raise _Refused(f"the controller's C_VALID_PTP refuses the move (bits {bits}: "
+                raise Refused(f"the controller's C_VALID_PTP refuses the move (bits {bits}: "
                                f"{', '.join(names)})", {"valid_ptp": bits, "limits": names})
         self._wait_motion_done()
         self.command("C_MOVE_PTP", [0, *values])
@@ -367,7 +361,7 @@ class SymetrieController(ControllerAdapter):
             time.sleep(0.01)
 
     def _classify(self, exc: Exception) -> tuple[FaultKind, str, dict]:
-        if isinstance(exc, _Refused):
+        if isinstance(exc, Refused):
             return FaultKind.SETPOINT_LIMIT, str(exc), exc.detail
         if isinstance(exc, SymetrieError):
             if exc.code == -40:
