@@ -1,8 +1,9 @@
 """Controller adapters: a common protocol with latched faults, an independent setpoint checker,
-a simulated controller and a PI GCS (C-887 class) adapter, and the streaming loop.
+a simulated controller, adapters for PI GCS (C-887 class), Symétrie Alpha+ and ACS SPiiPlus,
+the streaming loop, and the controllers' own workspace check (:mod:`.validity`).
 
-The PI adapter is imported lazily (``hexview.controllers.pi``) because it needs PI's optional
-``pipython`` package.
+The network adapters are imported lazily through :func:`connect_url`
+(``hexview.controllers.pi`` needs PI's optional ``pipython`` package).
 """
 
 from hexview.controllers.base import (

@@ -1,0 +1,88 @@
+"""hexview.ophyd.Hexapod: an ophyd PseudoPositioner over a hexview adapter, driven by a Bluesky
+RunEngine on the simulated controller."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ophyd")
+pytest.importorskip("bluesky")
+
+from bluesky import RunEngine  # noqa: E402
+from bluesky.plans import scan  # noqa: E402
+from bluesky.simulators import check_limits  # noqa: E402
+from ophyd.utils import LimitError  # noqa: E402
+
+from hexview.controllers import ControllerState  # noqa: E402
+from hexview.controllers.simulated import SimulatedController  # noqa: E402
+from hexview.kinematics import leg_lengths  # noqa: E402
+from hexview.limits import axis_limits  # noqa: E402
+from hexview.ophyd import Hexapod  # noqa: E402
+
+
+@pytest.fixture()
+def hexapod(classic):
+    hx = Hexapod(SimulatedController(classic), name="hexapod", rate_hz=100.0)
+    yield hx
+    hx.adapter.disconnect()
+
+
+def test_forward_is_ik_inverse_is_fk_and_the_device_describes_itself(hexapod, classic):
+    pose = [1.0, -2.0, 0.5, 1.0, -0.5, 2.0]
+    legs = hexapod.forward(pose)
+    np.testing.assert_allclose(legs, leg_lengths(classic, np.array(pose)), atol=1e-12)
+    np.testing.assert_allclose(hexapod.inverse(legs), pose, atol=1e-9)
+    reading = hexapod.read()
+    assert {"hexapod_x", "hexapod_rz", "hexapod_l1", "hexapod_l6"} <= set(reading)
+    np.testing.assert_allclose(reading["hexapod_l3"]["value"], classic.home_lengths[2],
+                               atol=1e-9)
+    desc = hexapod.describe()
+    assert desc["hexapod_rx"]["units"] == "deg" and desc["hexapod_x"]["units"] == "mm"
+    cfg = hexapod.read_configuration()
+    assert cfg["hexapod_geometry_name"]["value"] == classic.name
+    assert cfg["hexapod_stroke_mm"]["value"] == classic.stroke
+    np.testing.assert_allclose(cfg["hexapod_pivot_mm"]["value"], [0, 0, classic.home_z])
+    lim = axis_limits(classic)
+    assert cfg["hexapod_limits_max"]["value"][3] == pytest.approx(lim["rx"].max)
+    assert set(hexapod.describe_configuration()) == set(cfg)
+
+
+def test_set_completes_when_settled(hexapod, classic):
+    target = [0.5, 0.0, 0.2, 0.3, 0.0, -0.4]
+    status = hexapod.set(target)
+    status.wait(timeout=30)
+    assert status.success
+    np.testing.assert_allclose(hexapod.position, target, atol=1e-3)
+    legs = [getattr(hexapod, f"l{k}").position for k in range(1, 7)]
+    assert np.abs(np.array(legs) - leg_lengths(classic, np.array(target))).max() <= 1e-3
+
+
+def test_runengine_scans_rx_and_emits_documents(hexapod):
+    docs: list[tuple[str, dict]] = []
+    RE = RunEngine({})
+    RE.subscribe(lambda name, doc: docs.append((name, doc)))
+    RE(scan([hexapod], hexapod.rx, -1.0, 1.0, 5))
+    kinds = [n for n, _ in docs]
+    assert kinds[0] == "start" and kinds[-1] == "stop" and "descriptor" in kinds
+    events = [d for n, d in docs if n == "event"]
+    assert len(events) == 5
+    rx = [e["data"]["hexapod_rx"] for e in events]
+    np.testing.assert_allclose(rx, np.linspace(-1, 1, 5), atol=2e-3)
+    assert docs[-1][1]["exit_status"] == "success"
+    cfg = [d for n, d in docs if n == "descriptor"][0]["configuration"]["hexapod"]
+    assert cfg["data"]["hexapod_geometry_name"] == hexapod.geometry.name
+
+
+def test_a_scan_leaving_the_workspace_is_refused_at_check_value(hexapod, classic):
+    beyond = axis_limits(classic)["rx"].max + 2.0
+    with pytest.raises(LimitError, match="hexapod"):
+        check_limits(scan([hexapod], hexapod.rx, 0.0, beyond, 3))
+    with pytest.raises(LimitError):
+        hexapod.rx.set(beyond)
+    RE = RunEngine({})
+    with pytest.raises(LimitError):
+        RE(scan([hexapod], hexapod.rx, 0.0, beyond, 3))
+    # the in-workspace first point moved, the refused one never reached the controller
+    assert hexapod.adapter.state is ControllerState.READY
+    assert abs(hexapod.adapter.last_setpoint[3]) < beyond - 1.0
