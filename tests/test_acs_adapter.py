@@ -59,7 +59,7 @@ def test_stream_is_one_segmented_path_with_errors_recorded(acs, emu, small_vt, t
     assert sum(s.startswith("PATH/wt (0,1,2,3,4,5), 2") for s in lines) == 1
     assert sum(s.startswith("POINT") for s in lines) == res.sent
     assert lines.index("GO (0,1,2,3,4,5)") > lines.index(
-        [s for s in lines if s.startswith("POINT")][acs.lead - 1])
+        [s for s in lines if s.startswith("POINT")][acs.lead_points - 1])
     assert "ENDS (0,1,2,3,4,5)" in lines
     rec = read_recording(out)
     assert len(rec) == res.sent and rec.metadata["controller"].startswith("acs://")

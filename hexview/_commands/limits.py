@@ -119,8 +119,9 @@ def _run_controller(args: argparse.Namespace, geom) -> int:  # noqa: ANN001 - a 
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{ctl.describe()} vs {geom.name} (stroke ±{geom.stroke:g} mm)")
-    for col in ("axis", "controller min", "controller max", "hexview min", "hexview max",
+    table = Table(title=f"{ctl.describe()}\nvs the model {geom.name} "
+                  f"(stroke ±{geom.stroke:g} mm)")
+    for col in ("axis", "ctl min", "ctl max", "model min", "model max",
                 "Δmin", "Δmax", "unit"):
         table.add_column(col, justify="left" if col in ("axis", "unit") else "right")
 

@@ -10,13 +10,13 @@ that a reply is zero or more lines of values ending in CR, then the prompt ``:``
 ``?`` + a number + CR. It is written in one place (:class:`_AcsLink`) to be fixed there.
 
 Commands: ``ENABLE (axes)`` at connect; ``PTP (axes), p…`` for single moves (home, a direct
-:meth:`send_setpoint`); a streamed trajectory becomes one segmented path,
-``PATH/wt (axes), Δt_ms`` + ``POINT (axes), p…`` per setpoint + ``GO`` once ``lead`` points are
-buffered + ``ENDS`` at the end, the controller interpolating at its servo rate; ``HALT`` for a
-controlled stop, ``KILL`` for an emergency stop; ``FCLEAR`` at reset; ``?FPOS``, ``?RPOS``,
-``?PE``, ``?MST``, ``?FAULT`` for feedback and fault bits; ``?SLLIMIT``/``?SRLIMIT`` software
-limits (re-checked before each point); ``DC`` data collection of FPOS/RPOS into a controller
-array (:meth:`ACSController.collect`).
+:meth:`send_setpoint`); a streamed trajectory becomes one segmented path: ``PATH/wt (axes),
+Δt_ms``, one ``POINT (axes), p…`` per setpoint, ``GO`` once ``lead_s`` of points are buffered,
+``ENDS`` at the end, the controller interpolating at its servo rate. ``HALT`` is the controlled
+stop, ``KILL`` the emergency stop, ``FCLEAR`` clears faults at reset. Feedback and fault bits:
+``?FPOS``, ``?RPOS``, ``?PE``, ``?MST``, ``?FAULT``; software limits ``?SLLIMIT``/``?SRLIMIT``
+(re-checked before each point); data collection ``DC`` of FPOS/RPOS into a controller array
+(:meth:`ACSController.collect`).
 """
 
 from __future__ import annotations
@@ -104,10 +104,12 @@ class ACSController(ControllerAdapter):
         Axis units per mm of leg travel (1: the axes are in mm).
     velocity : float, mm/s
         ``VEL`` of each axis for PTP moves (home, direct setpoints).
-    lead : int
-        Points buffered before ``GO`` starts a streamed path; the host then stays at most
-        ``max_ahead`` points ahead of the controller's consumption.
-    max_ahead : int
+    lead_s : float, s
+        Setpoints buffered before ``GO`` starts a streamed path (a cushion against a late
+        host: the controller holds when its buffer runs dry). The recorded ``meas_L`` then
+        trails the ``cmd_L`` sent at the same moment by about this much.
+    max_ahead_s : float, s
+        The host stays at most this far ahead of the controller's consumption.
     timeout : float, s
     enable : bool
         Send ``ENABLE`` at connect.
@@ -124,8 +126,8 @@ class ACSController(ControllerAdapter):
         axes: Sequence[int] = (0, 1, 2, 3, 4, 5),
         scale: float = 1.0,
         velocity: float = 10.0,
-        lead: int = 20,
-        max_ahead: int = 200,
+        lead_s: float = 0.1,
+        max_ahead_s: float = 0.5,
         timeout: float = 1.0,
         enable: bool = True,
     ) -> None:
@@ -136,7 +138,9 @@ class ACSController(ControllerAdapter):
         self.axes = [int(a) for a in axes]
         self.scale = float(scale)
         self.velocity = float(velocity)
-        self.lead, self.max_ahead = int(lead), int(max_ahead)
+        self.lead_s, self.max_ahead_s = float(lead_s), float(max_ahead_s)
+        self.lead_points = 1
+        self._max_ahead = 1
         self.timeout = float(timeout)
         self.enable = enable
         self.version = ""
@@ -250,7 +254,7 @@ class ACSController(ControllerAdapter):
         self._throttle()
         self._x(f"POINT {self._axlist}, {self._fmt(pos)}")
         self._path_points += 1
-        if self._path_go is None and self._path_points >= self.lead:
+        if self._path_go is None and self._path_points >= self.lead_points:
             self._go()
 
     def _go(self) -> None:
@@ -264,12 +268,14 @@ class ACSController(ControllerAdapter):
         while True:
             consumed = (time.monotonic() - self._path_go) / self._path_dt
             ahead = self._path_points - consumed
-            if ahead < self.max_ahead:
+            if ahead < self._max_ahead:
                 return
-            time.sleep(min(0.01, (ahead - self.max_ahead + 1) * self._path_dt))
+            time.sleep(min(0.01, (ahead - self._max_ahead + 1) * self._path_dt))
 
     def _begin_stream(self, rate_hz: float) -> None:
         self._path_dt = 1.0 / float(rate_hz)
+        self.lead_points = max(1, round(self.lead_s * rate_hz))
+        self._max_ahead = max(self.lead_points + 1, round(self.max_ahead_s * rate_hz))
         self._path_points = 0
         self._path_go = None
         self._x(f"PATH/wt {self._axlist}, {self._path_dt * 1000.0:.10g}")
