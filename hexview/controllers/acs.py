@@ -110,6 +110,9 @@ class ACSController(ControllerAdapter):
         trails the ``cmd_L`` sent at the same moment by about this much.
     max_ahead_s : float, s
         The host stays at most this far ahead of the controller's consumption.
+    max_buffered : int
+        Points the controller's path buffer holds (an assumption: check the controller's
+        configuration); the lead is capped at a quarter of it, the look-ahead at half.
     timeout : float, s
     enable : bool
         Send ``ENABLE`` at connect.
@@ -126,8 +129,9 @@ class ACSController(ControllerAdapter):
         axes: Sequence[int] = (0, 1, 2, 3, 4, 5),
         scale: float = 1.0,
         velocity: float = 10.0,
-        lead_s: float = 0.1,
+        lead_s: float = 0.25,
         max_ahead_s: float = 0.5,
+        max_buffered: int = 1000,
         timeout: float = 1.0,
         enable: bool = True,
     ) -> None:
@@ -139,6 +143,7 @@ class ACSController(ControllerAdapter):
         self.scale = float(scale)
         self.velocity = float(velocity)
         self.lead_s, self.max_ahead_s = float(lead_s), float(max_ahead_s)
+        self.max_buffered = int(max_buffered)
         self.lead_points = 1
         self._max_ahead = 1
         self.timeout = float(timeout)
@@ -274,8 +279,12 @@ class ACSController(ControllerAdapter):
 
     def _begin_stream(self, rate_hz: float) -> None:
         self._path_dt = 1.0 / float(rate_hz)
-        self.lead_points = max(1, round(self.lead_s * rate_hz))
-        self._max_ahead = max(self.lead_points + 1, round(self.max_ahead_s * rate_hz))
+        # the look-ahead is estimated on the host's clock: after an underrun (the controller
+        # held) the controller has consumed fewer points than estimated, so keep half of the
+        # buffer free for that error
+        half = max(2, self.max_buffered // 2)
+        self.lead_points = max(1, min(round(self.lead_s * rate_hz), half // 2))
+        self._max_ahead = min(half, max(self.lead_points + 1, round(self.max_ahead_s * rate_hz)))
         self._path_points = 0
         self._path_go = None
         self._x(f"PATH/wt {self._axlist}, {self._path_dt * 1000.0:.10g}")
