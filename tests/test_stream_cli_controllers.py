@@ -49,7 +49,14 @@ def test_stream_completes_refuses_and_survives_a_drop(kind, files, classic, caps
         rec = read_recording(out)
         assert rec.metadata["controller"].startswith(f"{kind}://127.0.0.1")
         assert len(sends(emu)) == len(rec)
-        assert np.nanmax(np.abs(rec.meas_legs - rec.cmd_legs)) < 0.5
+        # the measured legs are where a recent setpoint put them: Symétrie one PTP behind,
+        # ACS behind by the path's lead (0.25 s of points, more after a late host)
+        lag = {"sym": 1, "acs": int(0.6 * float(rate))}[kind]
+        rows = np.nonzero(np.isfinite(rec.meas_legs).all(axis=1))[0]
+        assert rows.size > 5
+        for k in rows:
+            window = rec.cmd_legs[max(0, k - lag): k + 1]
+            assert np.abs(window - rec.meas_legs[k]).min(axis=0).max() < 0.05, k
         n_before = len(sends(emu))
         rc = main(["stream", str(d / "bad.csv"), "--geometry", str(d / "g.toml"),
                    "--controller", url])
