@@ -191,6 +191,13 @@ def test_home_and_stop(sym, emu):
     sym.stop()
     assert "c_cmd=C_STOP" in emu.lines() and "c_cmd=C_HOME" in emu.lines()
     assert sym.state is ControllerState.READY
+    sym.control(False)
+    assert not emu.control_on
+    with pytest.raises(ControllerFault, match="control on"):
+        sym.send_setpoint(np.zeros(6), 1.0)
+    sym.reset()
+    sym.control(True)
+    sym.send_setpoint(np.zeros(6), 2.0)
 
 
 def test_url_scheme(classic):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -307,6 +308,16 @@ class ACSController(ControllerAdapter):
         """``?PE`` of the six leg axes, mm of leg length."""
         return self._guard(lambda: self._axis_values("?PE")) / self.scale
 
+    def leg_positions(self) -> dict[str, np.ndarray]:
+        """``?FPOS``, ``?RPOS`` and ``?PE`` of the leg axes: measured and reference leg
+        lengths and the position errors, mm."""
+        def read() -> dict[str, np.ndarray]:
+            return {"feedback": self.legs_from_axis(self._axis_values("?FPOS")),
+                    "reference": self.legs_from_axis(self._axis_values("?RPOS")),
+                    "error": self._axis_values("?PE") / self.scale}
+
+        return self._guard(read)
+
     def _read_feedback(self) -> Feedback:
         fault = self._axis_values("?FAULT").astype(int)
         if fault.any():
@@ -380,6 +391,25 @@ class ACSController(ControllerAdapter):
                        for k in range(6)}}
 
         return self._guard(read)
+
+    def write_collection(self, path: str | Path, period_ms: float,
+                         array: str = "HXDC") -> Path:
+        """Write a finished collection as a ``tracking`` recording (DESIGN.md §3): ``t`` from
+        the sample period, ``cmd_L*`` = RPOS and ``meas_L*`` = FPOS as leg lengths, the
+        commanded pose ``cmd_*`` by host FK of the reference legs; samples not yet taken are
+        dropped."""
+        from hexview.recording import CMD_LEGS, CMD_POSE, MEAS_LEGS, write_recording
+
+        data = self.collected(array)
+        legs = np.column_stack([data[c] for c in CMD_LEGS])
+        keep = np.isfinite(legs).all(axis=1)
+        fk = forward_kinematics(self.geometry, legs[keep], seed=np.zeros(6))
+        cols = {"t": np.arange(int(keep.sum())) * period_ms / 1000.0}
+        cols.update({c: fk.poses[:, k] for k, c in enumerate(CMD_POSE)})
+        cols.update({c: data[c][keep] for c in (*CMD_LEGS, *MEAS_LEGS)})
+        meta = {"kind": "tracking", "rate_hz": f"{1000.0 / period_ms:g}",
+                "controller": self.describe(), "source": f"ACS data collection {array}"}
+        return write_recording(path, cols, meta)
 
     def _classify(self, exc: Exception) -> tuple[FaultKind, str, dict]:
         if isinstance(exc, Refused):

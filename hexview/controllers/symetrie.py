@@ -244,6 +244,11 @@ class SymetrieController(ControllerAdapter):
         """``C_VALID_PTP`` says the absolute move to ``pose`` is within every limit."""
         return self.validate(pose)[0] == 0
 
+    def control(self, on: bool) -> None:
+        """``C_CONTROLON`` / ``C_CONTROLOFF``: servo control of the motors (brakes released /
+        engaged). Switching off is refused by the controller while a motion task runs."""
+        self._guard(lambda: self.command("C_CONTROLON" if on else "C_CONTROLOFF"))
+
     def workspace_limits(self, which: int) -> tuple[np.ndarray, np.ndarray]:
         """``C_CFG_LIMIT`` get: (lower, upper) 6-vectors; ``which`` 0 factory, 1 machine, 2 user
         (in the controller's frames and axes, mm/deg)."""
