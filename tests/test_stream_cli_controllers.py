@@ -49,14 +49,17 @@ def test_stream_completes_refuses_and_survives_a_drop(kind, files, classic, caps
         rec = read_recording(out)
         assert rec.metadata["controller"].startswith(f"{kind}://127.0.0.1")
         assert len(sends(emu)) == len(rec)
-        # the measured legs are where a recent setpoint put them: Symétrie one PTP behind,
-        # ACS behind by the path's lead (0.25 s of points, more after a late host)
+        # the measured legs lie on the way between two recent setpoints: Symétrie on the move
+        # to the one just sent, ACS behind by the path's lead (0.25 s, more after a late host)
         lag = {"sym": 1, "acs": int(0.6 * float(rate))}[kind]
         rows = np.nonzero(np.isfinite(rec.meas_legs).all(axis=1))[0]
         assert rows.size > 5
-        for k in rows:
-            window = rec.cmd_legs[max(0, k - lag): k + 1]
-            assert np.abs(window - rec.meas_legs[k]).min(axis=0).max() < 0.05, k
+        cmd, tol = rec.cmd_legs, 0.01
+        for k in rows[rows > 0]:
+            a, b = cmd[max(0, k - lag - 1): k], cmd[max(1, k - lag): k + 1]
+            inside = ((np.minimum(a, b) - tol <= rec.meas_legs[k])
+                      & (rec.meas_legs[k] <= np.maximum(a, b) + tol)).all(axis=1)
+            assert inside.any(), (k, rec.meas_legs[k], cmd[k - 1], cmd[k])
         n_before = len(sends(emu))
         rc = main(["stream", str(d / "bad.csv"), "--geometry", str(d / "g.toml"),
                    "--controller", url])
