@@ -72,9 +72,8 @@ def test_connect_reads_frames_version_and_turns_control_on(classic, emu):
 def test_connect_failure_and_bad_password_are_clear_errors(classic, emu):
     with pytest.raises(ConnectionError, match="cannot connect"):
         SymetrieController(classic, "127.0.0.1", 1).connect()
-    with pytest.raises(TimeoutError):
-        SymetrieController(classic, emu.host, emu.port, login=("root", "wrong"),
-                           timeout=0.3).connect()
+    with pytest.raises(ConnectionError, match="login refused"):
+        SymetrieController(classic, emu.host, emu.port, login=("root", "wrong")).connect()
 
 
 def test_move_and_readbacks_in_both_frames(classic, emu):

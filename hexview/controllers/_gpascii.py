@@ -53,7 +53,7 @@ class GpasciiLink(TcpLink):
                 self._write(f"{self.user}\r\n".encode())
                 self._read_until(b"Password: ")
                 self._write(f"{self.password}\r\n".encode())
-            self._read_until(b"# ")
+            self._read_prompt()
             self._write(b"gpascii -2\r\n")
             self._read_until(ACK)
             self._write(b"echo7\r\n")
@@ -93,6 +93,20 @@ class GpasciiLink(TcpLink):
             raise ConnectionError(f"{line!r}: not numbers: {ans!r}") from None
 
     # -- bytes ---------------------------------------------------------------------------------
+    def _read_prompt(self) -> None:
+        """Wait for the shell prompt; a refused login is an error at once, not a timeout."""
+        def take() -> bytes | None:
+            if b"incorrect" in self._buf.lower():
+                raise ConnectionError(f"{self.host}:{self.port}: login refused "
+                                      f"(user {self.user!r})")
+            k = self._buf.find(b"# ")
+            if k < 0:
+                return None
+            out, self._buf = self._buf[: k + 2], self._buf[k + 2:]
+            return out
+
+        self._read_until_found(take, "waiting for the shell prompt")
+
     def _read_until(self, end: bytes) -> bytes:
         def take() -> bytes | None:
             k = self._buf.find(end)
