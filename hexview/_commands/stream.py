@@ -35,9 +35,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="leg-velocity limit of the validation (default: --max-leg-speed)")
     p.add_argument("--watchdog", type=float, metavar="S",
                    help="stop if no setpoint for this long, s (default max(0.25, 10/rate))")
-    p.add_argument("--velocity", type=float, default=10.0, metavar="MM_S",
-                   help="pi://: VLS; sym://: C_CFG_SPEED (mm/s and deg/s); acs://: VEL of "
-                   "PTP moves; set at connect, mm/s (default 10)")
+    p.add_argument("--velocity", type=float, metavar="MM_S",
+                   help="set at connect: pi:// VLS, acs:// VEL of PTP moves (default 10 mm/s "
+                   "for both), sym:// C_CFG_SPEED in mm/s and deg/s (default: the "
+                   "controller's own setting is kept)")
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="network controllers: I/O timeout of one exchange, s (default 1)")
     p.add_argument("--approach", action="store_true",
@@ -77,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
     limits = SafetyLimits(max_leg_speed=args.max_leg_speed)
     options: dict = {"limits": limits}
     if not is_sim:
-        options.update(velocity=args.velocity, timeout=args.timeout)
+        options["timeout"] = args.timeout
+        if args.velocity is not None:
+            options["velocity"] = args.velocity
     try:
         ctl = connect_url(args.controller, geom, **options)
     except (ValueError, ImportError) as exc:
