@@ -26,6 +26,9 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
+
+import gcs_wave_mock as beamline
 
 AXES = ("X", "Y", "Z", "U", "V", "W")
 PIVOT_AXES = ("R", "S", "T")
@@ -58,6 +61,7 @@ class GCSMockServer:
         drop_after_mov: int | None = None,
         stop_on_disconnect: bool = False,
         port: int = 0,
+        beamline_options: dict[str, Any] | None = None,
     ) -> None:
         self.lock = threading.RLock()
         self.pos = [0.0] * 6
@@ -74,6 +78,8 @@ class GCSMockServer:
         self.accept_new = True
         self.mov_count = 0
         self.log: list[tuple[int, str]] = []
+        #: wave tables, servo model, data recorder, coordinate systems, triggers (issue 18)
+        self.beamline = beamline.BeamlineState(**(beamline_options or {}))
         self.connections = 0
         self._clients: list[socket.socket] = []
         self._stalled: set[int] = set()
@@ -158,6 +164,8 @@ class GCSMockServer:
             now = time.monotonic()
             dt, last = now - last, now
             with self.lock:
+                if beamline.servo_tick(self, now):
+                    continue
                 d = [t - p for p, t in zip(self.pos, self.target, strict=True)]
                 dist = math.sqrt(sum(v * v for v in d))
                 step = self.velocity * dt
@@ -185,7 +193,7 @@ class GCSMockServer:
                 buf += data
                 while buf:
                     first = buf[0]
-                    if first in (5, 24, 7):  # single-character commands, no line feed
+                    if first in (5, 24, 7, 9):  # single-character commands, no line feed
                         buf = buf[1:]
                         answer = self._handle(cid, chr(first))
                     else:
@@ -263,9 +271,13 @@ class GCSMockServer:
             if line == chr(5):
                 mask = sum(1 << i for i in range(6) if abs(self.pos[i] - self.target[i]) > 1e-12)
                 return f"{mask:X}\n"
+            if line == chr(9):
+                mask = sum(1 << (g - 1) for g in self.beamline.running)
+                return f"{mask:X}\n"
             if line == chr(7):
                 return chr(177) + "\n"
             if line == chr(24):
+                beamline.stop_generators(self)
                 self.target = list(self.pos)
                 self._set_error(10)
                 return None
@@ -281,9 +293,9 @@ class GCSMockServer:
             if cmd == "SAI?":
                 return self._lines(list(AXES))
             if cmd == "POS?":
-                return self._axis_query(args, self.pos)
+                return self._axis_query(args, beamline.cs_from_zero(self.beamline, self.pos))
             if cmd == "MOV?":
-                return self._axis_query(args, self.target)
+                return self._axis_query(args, beamline.cs_from_zero(self.beamline, self.target))
             if cmd == "TMN?":
                 return self._axis_query(args, self.tmn)
             if cmd == "TMX?":
@@ -317,9 +329,13 @@ class GCSMockServer:
                 if not all(self.servo):
                     self._set_error(5)
                     return None
-                target = list(self.target)
+                if self.beamline.running:
+                    self._set_error(1)  # no MOV while the wave generators run (modelled)
+                    return None
+                target = beamline.cs_from_zero(self.beamline, self.target)
                 for i, v in pairs:
                     target[i] = v
+                target = beamline.zero_from_cs(self.beamline, target)
                 if not self._in_range(target):
                     self._set_error(7)  # the whole command is rejected, nothing moves
                     return None
@@ -332,6 +348,7 @@ class GCSMockServer:
                         self.servo[i] = bool(v)
                 return None
             if cmd in ("STP", "HLT"):
+                beamline.stop_generators(self)
                 self.target = list(self.pos)
                 self._set_error(10)
                 return None
@@ -356,6 +373,9 @@ class GCSMockServer:
                         return None
                     self.pivot[PIVOT_AXES.index(a.upper())] = float(v)
                 return None
+            answer = beamline.handle(self, cmd, args)
+            if answer is not beamline.NOT_MINE:
+                return answer
             if cmd.endswith("?"):
                 return None  # unknown query: no answer, the client times out
             self._set_error(2)  # unknown command

@@ -24,6 +24,12 @@ from typing import Any
 import numpy as np
 
 from hexview.controllers.base import ControllerAdapter, FaultKind, Feedback
+from hexview.controllers.pi_frames import (
+    UserFrame,
+    frame_pose_from_pose,
+    parse_klt,
+    pose_from_frame_pose,
+)
 from hexview.controllers.safety import SafetyLimits
 from hexview.geometry import Geometry
 from hexview.kinematics import leg_lengths, rotation_from_angles
@@ -180,6 +186,18 @@ class PIController(ControllerAdapter):
         I/O timeout of one GCS exchange; a silent connection fails after this.
     use_travel_range : bool
         Query ``TMN?`` / ``TMX?`` at connect and refuse setpoints outside (in PI's axes).
+    frame : UserFrame or str, optional
+        User coordinate system to command in: a :class:`UserFrame` is defined at connect
+        (``KSD``, ``KLN … ZERO``) and enabled (``KEN``); a name enables one the controller has
+        already (its values read with ``KLT?``). hexview's checks stay in the ZERO frame; only
+        the values on the wire are in the user frame.
+    wave_point_s : float, optional, s
+        Wave-table point duration; default: ``WTR?`` × the servo cycle (see
+        :meth:`wave_timing`).
+    servo_cycle_s : float, optional, s
+        Servo cycle; default: the data recorder's ``SAMPLE_TIME`` / ``RTR?``.
+    wave_bunch : int
+        Points per ``WAV … PNT`` command.
 
     Examples
     --------
@@ -199,8 +217,18 @@ class PIController(ControllerAdapter):
         pivot: Sequence[float] | None = None,
         timeout: float = 1.0,
         use_travel_range: bool = True,
+        frame: UserFrame | str | None = None,
+        wave_point_s: float | None = None,
+        servo_cycle_s: float | None = None,
+        wave_bunch: int = 50,
     ) -> None:
         super().__init__(geometry, limits)
+        self._frame_request = frame
+        self.frame: UserFrame | None = frame if isinstance(frame, UserFrame) else None
+        self.wave_point_s = wave_point_s
+        self.servo_cycle_s = servo_cycle_s
+        self.wave_bunch = max(1, int(wave_bunch))
+        self._wave_running = False
         self.host, self.port = host, int(port)
         self.velocity = float(velocity)
         self.pivot = None if pivot is None else [float(v) for v in pivot]
@@ -249,6 +277,8 @@ class PIController(ControllerAdapter):
             dev.VLS(self.velocity)
             if self.pivot is not None:
                 dev.SPI(["R", "S", "T"], self.pivot)
+            if self._frame_request is not None:
+                self._setup_frame(self._frame_request)
         except Exception:
             self._close_quietly()
             raise
@@ -261,6 +291,100 @@ class PIController(ControllerAdapter):
     def _disconnect(self) -> None:
         self._close_quietly()
 
+    # -- coordinate systems --------------------------------------------------------------------
+    def _wire_from_pose(self, pose: np.ndarray) -> np.ndarray:
+        """ZERO-frame hexview poses → the X..W values sent (enabled user frame, PI angles)."""
+        return pi_from_pose(frame_pose_from_pose(self.frame, pose))
+
+    def _pose_from_wire(self, values: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`_wire_from_pose` (``POS?``, recorder values → ZERO frame)."""
+        return pose_from_frame_pose(self.frame, pose_from_pi(values))
+
+    def _setup_frame(self, frame: UserFrame | str) -> None:
+        dev = self._dev
+        if isinstance(frame, UserFrame):
+            if self._enabled_name() == frame.name:
+                dev.KEN("ZERO")  # an enabled system cannot be redefined
+            dev.KSD(frame.name, frame.ksd_args())
+            dev.KLN(frame.name, "ZERO")
+            dev.KEN(frame.name)
+            self.frame = frame
+            return
+        name = frame.strip().upper()
+        known = parse_klt(dev.qKLT())
+        if name not in known:
+            raise ConnectionError(f"the controller has no coordinate system {name!r} (KLT? "
+                                  f"lists {sorted(known)}); define it with --frame-define")
+        dev.KEN(name)
+        self.frame = UserFrame(name, known[name])  # type: ignore[arg-type]
+
+    def _enabled_name(self) -> str:
+        ket = self._dev.qKET()
+        return str(ket.get("KSD", "ZERO")).strip().upper() if hasattr(ket, "get") else "ZERO"
+
+    def frames(self) -> dict[str, tuple[float, ...]]:
+        """Coordinate systems the controller knows (``KLT?``): name → X..W."""
+        return self._guard(lambda: parse_klt(self._dev.qKLT()))
+
+    def enabled_frame(self) -> str:
+        """Name of the enabled KSD coordinate system (``KET?``), ``ZERO`` if none."""
+        return self._guard(self._enabled_name)
+
+    def use_frame(self, frame: UserFrame | str | None) -> None:
+        """Define and/or enable a user frame (``None``: ``KEN ZERO``); re-primes the checker."""
+        self._require_motion_allowed()
+
+        def run() -> None:
+            if frame is None:
+                self._dev.KEN("ZERO")
+                self.frame = None
+            else:
+                self._setup_frame(frame)
+        self._guard(run)
+        self._prime()
+
+    def remove_frame(self, name: str) -> None:
+        """``KRM`` a coordinate system (not the enabled one)."""
+        self._guard(lambda: self._dev.KRM(name.strip().upper()))
+
+    # -- wave generator ------------------------------------------------------------------------
+    def wave_timing(self) -> tuple[float, float | None]:
+        """(table point duration, servo cycle) in s: the constructor's values, else ``WTR? 1``
+        (servo cycles per point) × the servo cycle, the latter from a one-point ``DRR?``
+        header (``SAMPLE_TIME``) divided by ``RTR?``."""
+        if self.wave_point_s is not None:
+            return float(self.wave_point_s), self.servo_cycle_s
+
+        def query() -> tuple[float, float]:
+            from hexview.controllers.pi_wave import parse_drr
+
+            servo = self.servo_cycle_s
+            if servo is None:
+                rtr = int(self._dev.qRTR())
+                header, _ = parse_drr(self._dev.read("DRR? 1 1 1"))
+                servo = float(header["SAMPLE_TIME"]) / max(rtr, 1)
+            wtr = self._dev.read("WTR? 1").split("=", 1)[1].split()[0]
+            return int(wtr) * servo, servo
+        point, servo = self._guard(query)
+        self.wave_point_s, self.servo_cycle_s = point, servo
+        return point, servo
+
+    def wave_capacity(self) -> int:
+        """Points one wave table holds (``WMS?``; the smallest over tables 1..6)."""
+        sizes = self._guard(lambda: self._dev.qWMS(list(range(1, 7))))
+        return int(min(sizes.values()))
+
+    def stream_wave(self, validated: Any, **options: Any) -> Any:
+        """Hardware-timed stream on the wave generators with a data-recorder recording; see
+        :func:`hexview.controllers.pi_wave.stream_wave` for the options."""
+        from hexview.controllers.pi_wave import stream_wave
+
+        return stream_wave(self, validated, **options)
+
+    def stop_wave(self) -> None:
+        """``WGO 1 0 … 6 0``: stop the generators (a controlled stop, no fault)."""
+        self._guard(lambda: self._dev.WGO(list(range(1, 7)), [0] * 6))
+
     def _send(self, pose: np.ndarray, t: float) -> None:
         values = pi_from_pose(pose)
         if self.travel_min is not None and self.travel_max is not None:
@@ -272,13 +396,14 @@ class PIController(ControllerAdapter):
                     f"range [{self.travel_min[k]:.6g}, {self.travel_max[k]:.6g}] (TMN?/TMX?)",
                     {"axis": PI_AXES[k], "value": float(values[k])},
                 )
-        self._dev.MOV(list(PI_AXES), [float(v) for v in values])
+        wire = values if self.frame is None else self._wire_from_pose(pose)
+        self._dev.MOV(list(PI_AXES), [float(v) for v in wire])
 
     def _read_feedback(self) -> Feedback:
         pos = self._dev.qPOS(list(PI_AXES))
         t = time.monotonic() - self._t0
         values = np.array([pos[a] for a in PI_AXES])
-        pose = pose_from_pi(values)
+        pose = self._pose_from_wire(values)
         return Feedback(t=t, meas_pose=pose, meas_legs=leg_lengths(self.geometry, pose))
 
     def on_target(self) -> bool:
@@ -293,7 +418,7 @@ class PIController(ControllerAdapter):
 
     def move_possible(self, pose: np.ndarray) -> bool:
         """``VMO?``: would the controller accept a move to this pose (hexview convention)?"""
-        values = pi_from_pose(pose)
+        values = self._wire_from_pose(pose)
         return bool(self._guard(lambda: self._dev.qVMO(list(PI_AXES), [float(v) for v in values])))
 
     def _halt(self) -> None:
@@ -307,6 +432,7 @@ class PIController(ControllerAdapter):
                 if self._gateway is not None:
                     self._gateway.flush()  # drop a stale answer of an interrupted query
                 self._dev.STP(noraise=True)
+                self._stop_generators_quietly(self._dev)
                 return True
             except Exception:  # noqa: BLE001 - fall through to a fresh connection
                 pass
@@ -323,12 +449,23 @@ class PIController(ControllerAdapter):
                 return False
             try:
                 dev.STP(noraise=True)
+                self._stop_generators_quietly(dev)
                 self._dev, self._gateway = dev, gateway
                 self._connected = True
                 return True
             except Exception:  # noqa: BLE001
                 gateway.close()
                 return False
+
+    def _stop_generators_quietly(self, dev: Any) -> None:
+        """After ``STP``: ``WGO … 0`` too while a wave runs (whether ``STP`` alone ends the wave
+        output on a C-887 is not verified); never raises."""
+        if not self._wave_running:
+            return
+        try:
+            dev.WGO(list(range(1, 7)), [0] * 6)
+        except Exception:  # noqa: BLE001 - the STP went out already
+            pass
 
     def _reset_transport(self) -> None:
         if self._dev is None:

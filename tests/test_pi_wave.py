@@ -1,0 +1,324 @@
+"""PI C-887 beamline features against the loopback GCS mock: hardware-timed wave tables, the
+data recorder and its diagnosis, user coordinate systems, trigger outputs (issue 18)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from gcs_server import GCSMockServer
+
+pytest.importorskip("pipython")
+
+from hexview.controllers import ControllerFault, FaultKind, SafetyLimits  # noqa: E402
+from hexview.controllers.pi import PIController, pose_from_pi  # noqa: E402
+from hexview.controllers.pi_frames import UserFrame, pose_from_frame_pose  # noqa: E402
+from hexview.controllers.pi_wave import TriggerPlan, WaveTooLongError  # noqa: E402
+from hexview.recording import read_recording  # noqa: E402
+from hexview.trajectory import (  # noqa: E402
+    MotionLimits,
+    certify,
+    plan,
+    trajectory_from_samples,
+)
+
+TAU = 2e-3  # the mock's servo lag, s
+
+
+def _mock(**beamline) -> GCSMockServer:
+    opts = {"servo_tau_s": TAU, "noise_mm": 2e-5, "seed": 3, **beamline}
+    return GCSMockServer(velocity=50.0, beamline_options=opts)
+
+
+def _resampled(traj, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The planned path on the grid t0 + k·dt (independent of the adapter's code)."""
+    n = int(np.ceil(round((traj.t[-1] - traj.t[0]) / dt, 9))) + 1
+    tt = traj.t[0] + dt * np.arange(n)
+    return tt, np.column_stack([np.interp(tt, traj.t, traj.poses[:, k]) for k in range(6)])
+
+
+@pytest.fixture(scope="module")
+def move_vt(classic):
+    return certify(classic, plan([[0] * 6, [2.0, -1.0, 0.5, 0.3, -0.2, 0.5], [0] * 6]))
+
+
+@pytest.fixture(scope="module")
+def wave_run(classic, move_vt, tmp_path_factory):
+    """One wave-mode stream against the mock (tau 2 ms): the result, the mock's logs, the
+    recording."""
+    out = tmp_path_factory.mktemp("wave") / "wave.csv"
+    with _mock() as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
+        ctl.connect()
+        try:
+            res = ctl.stream_wave(move_vt, out=out)
+            timing = ctl.wave_timing()
+        finally:
+            ctl.disconnect()
+        return {"res": res, "timing": timing, "commands": server.commands(),
+                "targets": list(server.beamline.target_log), "out": out}
+
+
+def test_wave_target_path_is_the_plan_resampled_to_the_table_rate(wave_run, move_vt):
+    res = wave_run["res"]
+    assert res.completed, res.summary()
+    assert wave_run["timing"] == (pytest.approx(1e-3), pytest.approx(1e-3))  # WTR? × cycle
+    tt, want = _resampled(move_vt.trajectory, 1e-3)
+    assert res.points == len(tt) and res.segments == 1
+    idx = [k for k, _ in wave_run["targets"]]
+    assert idx == list(range(len(tt)))  # one target per table point, none skipped
+    got = pose_from_pi(np.array([p for _, p in wave_run["targets"]]))
+    assert np.abs(got - want).max() < 1e-6  # mm / deg
+    cmds = wave_run["commands"]
+    first_wgo = cmds.index("WGO 1 1 2 1 3 1 4 1 5 1 6 1")  # all six start together
+    assert any(c.startswith("WAV 1 X PNT 1 50 ") for c in cmds)
+    assert any(c.startswith("WAV 6 & PNT 51 50 ") for c in cmds)
+    assert "WSL 1 1 2 2 3 3 4 4 5 5 6 6" in cmds and "WGC 1 1 2 1 3 1 4 1 5 1 6 1" in cmds
+    assert "DRC 1 X 1 2 X 2 3 Y 1 4 Y 2 5 Z 1 6 Z 2 7 U 1 8 U 2 9 V 1 10 V 2 11 W 1 12 W 2" \
+        in cmds
+    assert "RTR 1" in cmds and "DRT 0 9 0" in cmds
+    last_wav = max(i for i, c in enumerate(cmds) if c.startswith("WAV "))
+    last_mov = max(i for i, c in enumerate(cmds) if c.startswith("MOV "))
+    assert last_mov < last_wav < first_wgo  # approach with MOV, upload, then start
+    assert not any(c.startswith("MOV ") for c in cmds[first_wgo:])
+
+
+def test_recording_from_the_data_recorder_finds_the_servo_lag(wave_run, classic, move_vt):
+    from hexview.diagnose import diagnose
+
+    rec = read_recording(wave_run["out"])
+    assert rec.kind == "tracking" and rec.metadata["controller"] == "pi"
+    assert rec.metadata["rate_hz"] == "1000" and rec.metadata["mode"] == "wave"
+    assert rec.rate_hz == 1000.0 and np.allclose(np.diff(rec.t), 1e-3)
+    tt, want = _resampled(move_vt.trajectory, 1e-3)
+    n = len(tt)
+    assert len(rec) >= n  # the wave plus the settling tail
+    assert np.abs(rec.cmd_pose[:n] - want).max() < 1e-6
+    assert np.abs(rec.cmd_pose[n:] - want[-1]).max() < 1e-9
+    # meas follows cmd with the mock's first-order lag: error ≈ tau × speed on the legs
+    speed = np.gradient(rec.cmd_legs, rec.t, axis=0)
+    err = rec.cmd_legs - rec.meas_legs
+    fast = np.abs(speed) > 0.5 * np.abs(speed).max()
+    ratio = np.median(err[fast] / speed[fast])
+    assert ratio == pytest.approx(TAU, rel=0.1)
+    d = diagnose(rec, classic).to_json()
+    names = [e["name"] for e in d["effects"]]
+    assert names == ["servo_lag"], d["effects"]
+    assert d["effects"][0]["params"]["tau_s"] == pytest.approx(TAU, rel=0.02)
+    assert d["fit"]["rms_after"] < 0.05 * d["fit"]["rms_before"]
+
+
+def test_ideal_mock_servo_diagnoses_clean(classic, move_vt, tmp_path):
+    from hexview.diagnose import diagnose
+
+    with _mock(servo_tau_s=0.0) as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
+        with ctl:
+            res = ctl.stream_wave(move_vt, out=tmp_path / "ideal.csv")
+    assert res.completed
+    d = diagnose(tmp_path / "ideal.csv", classic).to_json()
+    assert d["effects"] == []
+
+
+def test_reported_table_and_servo_rates_are_used(classic, move_vt, tmp_path):
+    # a 0.5 ms servo cycle, 2 cycles per table point, recorder every cycle: 1 ms points, 2 kHz
+    with _mock(servo_cycle_s=5e-4, table_rate=2) as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
+        with ctl:
+            res = ctl.stream_wave(move_vt, out=tmp_path / "r.csv")
+            assert ctl.wave_timing() == (pytest.approx(1e-3), pytest.approx(5e-4))
+        targets = server.beamline.target_log
+    assert res.completed and res.sample_s == pytest.approx(5e-4)
+    rec = read_recording(tmp_path / "r.csv")
+    assert rec.metadata["rate_hz"] == "2000"
+    tt, want = _resampled(move_vt.trajectory, 1e-3)
+    got = pose_from_pi(np.array([p for _, p in targets]))  # two servo cycles per point
+    assert np.abs(got[::2] - want).max() < 1e-6 and np.abs(got[1::2] - want).max() < 1e-6
+
+
+def test_infeasible_table_point_is_refused_before_upload(classic, move_vt):
+    with _mock() as server:
+        # the adapter's own box: x ≤ 1.5 mm, the plan goes to 2 mm
+        ctl = PIController(classic, server.host, server.port, timeout=2.0,
+                           limits=SafetyLimits(axis_max=[1.5, 9, 9, 9, 9, 9]))
+        with ctl:
+            with pytest.raises(ControllerFault) as e:
+                ctl.stream_wave(move_vt)
+            f = e.value.fault
+            assert f.kind is FaultKind.SETPOINT_LIMIT and "wave table point" in f.message
+            assert "above its maximum 1.5" in f.message
+            assert not any(c.startswith(("WAV", "WGO", "MOV")) for c in server.commands())
+        # the controller's travel range (TMX?) in PI's axes is checked for every point too
+        ctl = PIController(classic, server.host, server.port, timeout=2.0)
+        with ctl:
+            ctl.travel_max[0] = 1.0
+            with pytest.raises(ControllerFault) as e:
+                ctl.stream_wave(move_vt)
+            assert "TMN?/TMX?" in e.value.fault.message and "wave table point" in \
+                e.value.fault.message
+            assert not any(c.startswith(("WAV", "WGO", "MOV")) for c in server.commands())
+
+
+def test_long_wave_is_split_at_rest_or_refused(classic, tmp_path):
+    moves = [[0] * 6, [1.0, 0, 0, 0, 0, 0], [1.0, 0.5, 0, 0, 0, 0], [0] * 6]
+    vt = certify(classic, plan(moves, dwell_s=0.05))
+    with _mock(wave_points=400) as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
+        with ctl:
+            res = ctl.stream_wave(vt, out=tmp_path / "seg.csv")
+            targets = list(server.beamline.target_log)
+            assert res.completed and res.segments >= 2, res.summary()
+            tt, want = _resampled(vt.trajectory, 1e-3)
+            got = pose_from_pi(np.array([p for _, p in targets]))
+            # consecutive segments share their boundary point (the platform rests there)
+            keep = [0] + [i for i in range(1, len(targets)) if targets[i][0] != 0]
+            assert len(keep) == len(tt) and np.abs(got[keep] - want).max() < 1e-6
+            rec = read_recording(tmp_path / "seg.csv")
+            assert (np.diff(rec.t) > 0).all() and rec.metadata["segments"] == str(res.segments)
+            # without a rest point inside a table's length there is no safe split
+            nonstop = certify(classic, plan([[0] * 6, [2.5, 0, 0, 0, 0, 0]]))  # one 0.8 s move
+            n_wav = sum(c.startswith("WAV") for c in server.commands())
+            with pytest.raises(WaveTooLongError, match="not at rest"):
+                ctl.stream_wave(nonstop)
+            assert sum(c.startswith("WAV") for c in server.commands()) == n_wav
+
+
+def _slow_vt(classic):
+    return certify(classic, plan([[0] * 6, [3.0, 0, 0, 0, 0, 0]],
+                                 MotionLimits(velocity=[1.0] * 6)))
+
+
+def test_estop_stops_a_running_wave(classic):
+    vt = _slow_vt(classic)
+    with _mock() as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
+        with ctl:
+            started = threading.Event()
+            box = {}
+
+            def run():
+                box["res"] = ctl.stream_wave(vt)
+
+            th = threading.Thread(target=run)
+            th.start()
+            end = time.monotonic() + 20
+            while not server.beamline.running and time.monotonic() < end:
+                time.sleep(0.005)
+            started.set()
+            time.sleep(0.3)
+            ctl.estop("beamline e-stop")
+            th.join(10)
+            res = box["res"]
+            assert res.fault.kind is FaultKind.ESTOP and res.fault.stopped
+            cmds = server.commands()
+            wgo = cmds.index("WGO 1 1 2 1 3 1 4 1 5 1 6 1")
+            assert "STP" in cmds[wgo:]
+            assert not server.beamline.running
+            x = ctl.read_feedback().meas_pose[0]
+            assert 0.05 < x < 2.9  # stopped on the way, not at the end
+            time.sleep(0.1)
+            assert ctl.read_feedback().meas_pose[0] == pytest.approx(x, abs=1e-6)
+
+
+def test_watchdog_stops_a_wave_on_a_hung_link(classic):
+    vt = _slow_vt(classic)
+    with _mock() as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=3.0)
+        with ctl:
+            th = threading.Thread(target=lambda: ctl.stream_wave(vt, watchdog_timeout=0.2))
+            th.start()
+            end = time.monotonic() + 20
+            while not server.beamline.running and time.monotonic() < end:
+                time.sleep(0.005)
+            time.sleep(0.2)
+            server.stall_connections()
+            th.join(10)
+            f = ctl.fault
+            assert f.kind is FaultKind.WATCHDOG and f.stopped
+            assert "STP" in server.commands(conn=2) and not server.beamline.running
+
+
+# -- coordinate systems ------------------------------------------------------------------------
+SAMPLE = UserFrame("SAMPLE", (0.0, 0.0, 50.0, 10.0, 0.0, 0.0))  # 50 mm up, 10° about x
+
+
+def _rx(a):
+    c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+@pytest.mark.parametrize("mode", ["mov", "wave"])
+def test_plan_in_a_user_frame_moves_the_zero_pose_as_expected(classic, mode):
+    # in the sample frame: 1 mm along its y axis and 2° about its x axis
+    q_end = np.array([0.0, 1.0, 0.0, 2.0, 0.0, 0.0])
+    q = plan([[0] * 6, q_end])
+    zero = trajectory_from_samples(q.t, pose_from_frame_pose(SAMPLE, q.poses))
+    vt = certify(classic, zero)
+    # expected, by hand: the frame's y axis is Rx(10°)·ey; rotating 2° about the frame's
+    # x axis (= base x) turns about the frame origin o = (0, 0, 50)
+    o = np.array([0.0, 0.0, 50.0])
+    r = _rx(2.0)
+    t_exp = o + 1.0 * (_rx(10.0) @ [0, 1, 0]) - r @ o
+    with _mock(servo_tau_s=0.0) as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0,
+                           frame=SAMPLE)
+        with ctl:
+            assert ctl.enabled_frame() == "SAMPLE"
+            assert ctl.frames()["SAMPLE"] == SAMPLE.values
+            if mode == "wave":
+                assert ctl.stream_wave(vt).completed
+            else:
+                assert ctl.stream(vt, rate_hz=100.0).completed
+            end = time.monotonic() + 5
+            while server.moving and time.monotonic() < end:
+                time.sleep(0.01)
+            zero_pi = np.array(server.pos)  # the mock's ZERO-frame pose, PI's X..W
+            np.testing.assert_allclose(zero_pi[:3], t_exp, atol=1e-6)
+            np.testing.assert_allclose(zero_pi[3:], [2.0, 0.0, 0.0], atol=1e-6)
+            # the adapter reports the ZERO pose; the controller talks in the frame
+            np.testing.assert_allclose(ctl.read_feedback().meas_pose,
+                                       pose_from_pi(zero_pi), atol=1e-9)
+            pos_frame = ctl._dev.qPOS()
+            np.testing.assert_allclose([pos_frame[a] for a in "XYZUVW"], q_end, atol=1e-6)
+            ctl.use_frame(None)
+            assert ctl.enabled_frame() == "ZERO"
+            ctl.remove_frame("SAMPLE")
+            assert "SAMPLE" not in ctl.frames()
+    cmds = server.commands()
+    assert "KSD SAMPLE X 0 Y 0 Z 50 U 10 V 0 W 0" in cmds
+    assert "KLN SAMPLE ZERO" in cmds and "KEN SAMPLE" in cmds and "KRM SAMPLE" in cmds
+
+
+def test_named_frame_is_read_from_the_controller(classic):
+    with _mock() as server:
+        server.beamline.frames["PTYCHO"] = [1.0, 2.0, 3.0, 0.0, 5.0, 0.0]
+        ctl = PIController(classic, server.host, server.port, timeout=2.0, frame="ptycho")
+        with ctl:
+            assert ctl.frame == UserFrame("PTYCHO", (1.0, 2.0, 3.0, 0.0, 5.0, 0.0))
+            assert ctl.enabled_frame() == "PTYCHO"
+        bad = PIController(classic, server.host, server.port, timeout=2.0, frame="NOPE")
+        with pytest.raises(ConnectionError, match="no coordinate system 'NOPE'"):
+            bad.connect()
+
+
+# -- triggers ----------------------------------------------------------------------------------
+def test_triggers_fire_at_the_planned_points(classic, move_vt):
+    traj = move_vt.trajectory
+    chosen = [float(traj.t[traj.waypoint_indices[1]]), 0.25]  # a waypoint and a time
+    trig = TriggerPlan(times=chosen, every=200, line=2, width=3)
+    with _mock() as server:
+        ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
+        with ctl:
+            res = ctl.stream_wave(move_vt, triggers=trig)
+        log = list(server.beamline.trigger_log)
+        cmds = server.commands()
+    n = res.points
+    want = sorted({round(t / 1e-3) + 1 for t in chosen} | set(range(1, n + 1, 200)))
+    assert list(res.trigger_points) == want
+    assert [p for line, p, level in log if level == 1] == want
+    assert all(line == 2 for line, _, _ in log)
+    assert [p for _, p, level in log if level == 0] == [min(p + 3, n) for p in want]
+    assert "CTO 2 3 9" in cmds and "TWC" in cmds
+    assert any(c.startswith("TWS 2 ") for c in cmds)
