@@ -319,6 +319,57 @@ def test_triggers_fire_at_the_planned_points(classic, move_vt):
     assert list(res.trigger_points) == want
     assert [p for line, p, level in log if level == 1] == want
     assert all(line == 2 for line, _, _ in log)
-    assert [p for _, p, level in log if level == 0] == [min(p + 3, n) for p in want]
+    assert [p for _, p, level in log if level == 0] == [p + 3 for p in want]
+    assert n >= want[-1] + 3
     assert "CTO 2 3 9" in cmds and "TWC" in cmds
     assert any(c.startswith("TWS 2 ") for c in cmds)
+
+
+# -- CLI ---------------------------------------------------------------------------------------
+def test_cli_plan_triggers_and_stream_wave_in_a_frame(classic, tmp_path, capsys):
+    from hexview.cli import main
+    from hexview.geometry import save_geometry
+    from hexview.trajectory.triggers import trigger_times
+
+    save_geometry(classic, tmp_path / "g.toml")
+    wp = tmp_path / "wp.csv"
+    wp.write_text("x,y,z,rx,ry,rz,trigger\n0,0,0,0,0,0,0\n0.5,0.2,0,0,0,0.3,1\n0,0.3,0,0.3,0,0,0\n"
+                  "0,0,0,0,0,0,1\n")
+    traj = tmp_path / "traj.csv"
+    rc = main(["plan", str(wp), "--geometry", str(tmp_path / "g.toml"), "--out", str(traj),
+               "--trigger-every", "500"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    times = trigger_times(traj)
+    rec_traj = read_recording(traj)
+    wpt = rec_traj.t[np.isfinite(rec_traj.data["waypoint"])]
+    every = rec_traj.t[::500]
+    assert sorted(times) == sorted(set(wpt[[1, 3]]) | set(every))
+    assert f"{len(times)} trigger point(s) marked" in out
+    with _mock(servo_tau_s=0.0) as server:
+        rec = tmp_path / "rec.csv"
+        rc = main(["stream", str(traj), "--geometry", str(tmp_path / "g.toml"),
+                   "--controller", f"pi://127.0.0.1:{server.port}", "--velocity", "50",
+                   "--frame", "sample", "--frame-define", "0,0,50,10,0,0",
+                   "--trigger-line", "3", "--out", str(rec)])
+        captured = capsys.readouterr()
+        assert rc == 0, captured.err
+        assert "completed: wave" in captured.out
+        fired = [p for line, p, level in server.beamline.trigger_log if level == 1]
+        assert fired == sorted({int(round(t / 1e-3)) + 1 for t in times})
+        assert server.beamline.enabled == "SAMPLE"
+        # the last planned pose (home in the frame) is home in ZERO too
+        np.testing.assert_allclose(server.pos, 0.0, atol=1e-9)
+    r = read_recording(rec)
+    assert r.metadata["controller"] == "pi" and r.metadata["frame"].startswith("SAMPLE ")
+    assert r.metadata["geometry"] == "g.toml"
+    # a plan infeasible in ZERO once moved into the frame is refused before connecting
+    far = tmp_path / "far.csv"
+    far_wp = tmp_path / "far_wp.csv"
+    far_wp.write_text("x,y,z,rx,ry,rz\n0,0,0,0,0,0\n0,0,0,8,0,0\n")
+    assert main(["plan", str(far_wp), "--geometry", str(tmp_path / "g.toml"), "--out",
+                 str(far)]) == 0
+    rc = main(["stream", str(far), "--geometry", str(tmp_path / "g.toml"),
+               "--controller", "pi://127.0.0.1:1", "--frame", "S", "--frame-define",
+               "0,0,200,0,0,0"])
+    assert rc == 2 and "in the ZERO frame, from frame S" in capsys.readouterr().err

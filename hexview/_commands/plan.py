@@ -43,6 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="leg velocity limit checked, mm/s (default 10)")
     p.add_argument("--leg-acceleration", type=float, default=500.0, metavar="MM_S2",
                    help="leg acceleration limit checked, mm/s² (default 500)")
+    p.add_argument("--trigger-every", type=int, metavar="N",
+                   help="mark every N-th sample for a trigger pulse (column 'trigger'; also "
+                   "waypoints with trigger=1 in the waypoint CSV); hexview stream arms them")
     p.add_argument("--out", type=Path, metavar="TRAJ.csv",
                    help="trajectory recording CSV (default: WAYPOINTS.traj.csv beside the input)")
     p.add_argument("--json", type=Path, metavar="REPORT.json",
@@ -94,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
     vt = certify(geom, traj, vlimits)
     rep = vt.report
     out = args.out or args.waypoints.with_suffix(".traj.csv")
-    save_trajectory_csv(out, vt)
+    columns = _trigger_columns(args, traj)
+    save_trajectory_csv(out, vt, columns=columns)
     report = rep.to_json()
     report.update({"waypoints": str(args.waypoints), "n_waypoints": int(len(waypoints)),
                    "trajectory": str(out), "rate_hz": traj.rate_hz,
@@ -109,6 +113,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json is None or str(args.json) != "-":
         print(f"{args.waypoints}: {len(waypoints)} waypoints → {out}")
         print(rep.summary())
+        if columns:
+            n_trig = int(np.isfinite(columns["trigger"]).sum())
+            print(f"{n_trig} trigger point(s) marked (column 'trigger')")
         for iv in rep.intervals[:10]:
             print(f"  violating {iv.t_start:.4f}–{iv.t_end:.4f} s: legs "
                   f"{','.join(map(str, iv.legs))}: {', '.join(iv.constraints)}; worst "
@@ -116,3 +123,18 @@ def run(args: argparse.Namespace) -> int:
         if len(rep.intervals) > 10:
             print(f"  … {len(rep.intervals) - 10} more interval(s)")
     return 0 if rep.feasible else 1
+
+
+def _trigger_columns(args: argparse.Namespace, traj) -> dict:  # noqa: ANN001
+    """The ``trigger`` column from the waypoint CSV's ``trigger`` flags and --trigger-every."""
+    from hexview._commands.common import UserError
+    from hexview.trajectory import WaypointError
+    from hexview.trajectory.triggers import load_waypoint_triggers, trigger_column
+
+    try:
+        flags = load_waypoint_triggers(args.waypoints)
+        if flags is None and args.trigger_every is None:
+            return {}
+        return {"trigger": trigger_column(traj, flags, args.trigger_every)}
+    except (WaypointError, ValueError) as exc:
+        raise UserError(str(exc)) from None

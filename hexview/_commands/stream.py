@@ -41,6 +41,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="first move slowly from where the machine is to the trajectory's start")
     p.add_argument("--realtime", action="store_true",
                    help="sim://: pace the stream on the wall clock (default: as fast as possible)")
+    p.add_argument("--mode", choices=("wave", "mov"),
+                   help="pi://: 'wave' runs the trajectory hardware-timed from the controller's "
+                   "wave tables and records it with its data recorder; 'mov' streams MOV "
+                   "setpoints at --rate. Default: wave for pi:// (mov when --rate is given), "
+                   "mov for sim://")
+    p.add_argument("--frame", metavar="NAME",
+                   help="pi://: the trajectory is in this user coordinate system (KSD); with "
+                   "--frame-define it is defined first, else the controller's is used")
+    p.add_argument("--frame-define", metavar="X,Y,Z,U,V,W",
+                   help="pi://: define --frame: origin offset from the pivot (mm) and PI "
+                   "rotation U,V,W (deg)")
+    p.add_argument("--trigger-line", type=int, default=1, metavar="N",
+                   help="pi:// wave: digital output for the trajectory's 'trigger' column "
+                   "(default 1)")
+    p.add_argument("--trigger-width", type=int, default=1, metavar="POINTS",
+                   help="pi:// wave: trigger pulse width in table points (default 1)")
+    p.add_argument("--record-rate", type=int, default=1, metavar="CYCLES",
+                   help="pi:// wave: data recorder rate RTR, servo cycles per sample (default 1)")
     p.set_defaults(func=run)
 
 
@@ -50,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from hexview._commands.common import UserError
     from hexview.controllers import ControllerFault, SafetyLimits, approach, connect_url
     from hexview.recording import RecordingError
-    from hexview.trajectory import ValidationLimits, certify, load_trajectory_csv
+    from hexview.trajectory import ValidationLimits, load_trajectory_csv
 
     geom = geometry_from_args(args)
     if args.max_leg_speed is not None and not args.max_leg_speed > 0:
@@ -59,19 +77,24 @@ def run(args: argparse.Namespace) -> int:
     rate = args.rate or (1000.0 if is_sim else 50.0)
     if not rate > 0:
         raise UserError("--rate must be > 0")
+    mode = args.mode or ("mov" if is_sim or args.rate else "wave")
+    if is_sim and (mode == "wave" or args.frame):
+        raise UserError("--mode wave and --frame need a pi:// controller")
     try:
         traj = load_trajectory_csv(args.trajectory)
     except (RecordingError, OSError) as exc:
         raise UserError(str(exc)) from None
+    frame = _frame_from_args(args)
     vlim = ValidationLimits(leg_velocity=args.leg_velocity or args.max_leg_speed)
-    vt = certify(geom, traj, vlim)
-    if not vt.feasible:
-        raise UserError(f"{args.trajectory}: not streamed, validation failed: "
-                        f"{vt.report.summary()}")
+    vt = None
+    if frame is None or not isinstance(frame, str):
+        vt = _certify_zero(geom, traj, frame, vlim, args.trajectory)
     limits = SafetyLimits(max_leg_speed=args.max_leg_speed)
     options: dict = {"limits": limits}
     if not is_sim:
         options.update(velocity=args.velocity, timeout=args.timeout)
+        if frame is not None:
+            options["frame"] = frame
     try:
         ctl = connect_url(args.controller, geom, **options)
     except (ValueError, ImportError) as exc:
@@ -87,8 +110,10 @@ def run(args: argparse.Namespace) -> int:
     say = print
     result = None
     try:
+        if vt is None:  # a named frame: its values came from the controller (KLT?)
+            vt = _certify_zero(geom, traj, ctl.frame, vlim, args.trajectory)
         fb = ctl.read_feedback()
-        start = np.asarray(traj.poses[0])
+        start = np.asarray(vt.trajectory.poses[0])
         here = fb.meas_pose if fb.meas_pose is not None else start
         gap = float(np.abs(np.asarray(here) - start).max())
         if gap > 1e-3:
@@ -109,11 +134,24 @@ def run(args: argparse.Namespace) -> int:
                 meta["geometry"] = str(Path(args.geometry).resolve().relative_to(out_dir))
             except ValueError:
                 meta["geometry"] = str(Path(args.geometry).resolve())
-        result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta, realtime=realtime,
-                            watchdog_timeout=args.watchdog)
+        if mode == "wave":
+            from hexview.controllers.pi_wave import TriggerPlan
+            from hexview.trajectory.triggers import trigger_times
+
+            times = trigger_times(args.trajectory)
+            trig = (TriggerPlan(times=times.tolist(), line=args.trigger_line,
+                                width=args.trigger_width) if times.size else None)
+            result = ctl.stream_wave(vt, out=args.out, metadata=meta, triggers=trig,
+                                     watchdog_timeout=args.watchdog or 0.5,
+                                     record_rate=args.record_rate)
+        else:
+            result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta,
+                                realtime=realtime, watchdog_timeout=args.watchdog)
     except ControllerFault as exc:
         say(f"hexview stream: {exc}", file=sys.stderr)
         return 1
+    except ValueError as exc:  # WaveTooLongError, bad trigger times, infeasible in the frame
+        raise UserError(f"{args.trajectory}: {exc}") from None
     except KeyboardInterrupt:  # outside the loop (approach / connect): still an e-stop
         fault = ctl.estop("interrupted by Ctrl-C")
         say(f"hexview stream: e-stop: {fault.describe()}", file=sys.stderr)
@@ -129,3 +167,37 @@ def run(args: argparse.Namespace) -> int:
         return 1
     say(f"{result.summary()}{rec}")
     return 0
+
+
+def _frame_from_args(args: argparse.Namespace):  # noqa: ANN202 - UserFrame | str | None
+    from hexview._commands.common import UserError
+    from hexview.controllers.pi_frames import UserFrame
+
+    if args.frame_define and not args.frame:
+        raise UserError("--frame-define needs --frame NAME")
+    if not args.frame:
+        return None
+    try:
+        if args.frame_define:
+            return UserFrame.parse(args.frame, args.frame_define)
+        UserFrame(args.frame, (0.0,) * 6)  # checks the name
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    return args.frame
+
+
+def _certify_zero(geom, traj, frame, vlim, path):  # noqa: ANN001, ANN202
+    """Validate the trajectory in the ZERO frame (converted from ``frame`` when given)."""
+    from hexview._commands.common import UserError
+    from hexview.controllers.pi_frames import pose_from_frame_pose
+    from hexview.trajectory import certify, trajectory_from_samples
+
+    if frame is not None:
+        traj = trajectory_from_samples(traj.t, pose_from_frame_pose(frame, traj.poses),
+                                       rate_hz=traj.rate_hz, source=str(path))
+    vt = certify(geom, traj, vlim)
+    if not vt.feasible:
+        where = f" (in the ZERO frame, from frame {frame.name})" if frame is not None else ""
+        raise UserError(f"{path}: not streamed, validation failed{where}: "
+                        f"{vt.report.summary()}")
+    return vt

@@ -315,7 +315,7 @@ def _upload(ctl: PIController, dog: Any, wire: np.ndarray, trig: np.ndarray,
             lines, points, switches = [], [], []
             for p in trig[s:s + 8]:
                 lines += [plan.line, plan.line]
-                points += [int(p) + 1, min(int(p) + 1 + plan.width, n)]
+                points += [int(p) + 1, int(p) + 1 + plan.width]
                 switches += [TWS_HIGH, TWS_LOW]
             dev.TWS(lines, points, switches)
 
@@ -414,9 +414,15 @@ def stream_wave(
     point_s, servo_s = ctl.wave_timing()
     traj = validated.trajectory
     tt, table = table_grid(traj.t, traj.poses, point_s)
+    trig = trigger_points(triggers, tt)
+    if triggers is not None and trig.size:
+        # a pulse must end inside the table: hold the final (resting) pose a few points longer
+        pad = int(trig.max()) + triggers.width + 1 - len(tt)
+        if pad > 0:
+            tt = np.append(tt, tt[-1] + point_s * np.arange(1, pad + 1))
+            table = np.vstack([table, np.repeat(table[-1:], pad, axis=0)])
     capacity = ctl.wave_capacity()
     segments = split_at_rest(table, point_s, capacity)
-    trig = trigger_points(triggers, tt)
     _check_table(ctl, tt, table)
     t0_wall = time.monotonic()
     rows: list[np.ndarray] = []

@@ -145,14 +145,16 @@ def load_trajectory_csv(path: str | Path) -> Trajectory:
 
 
 def save_trajectory_csv(path: str | Path, vt: ValidatedTrajectory,
-                        metadata: dict[str, Any] | None = None) -> Path:
+                        metadata: dict[str, Any] | None = None,
+                        columns: dict[str, np.ndarray] | None = None) -> Path:
     """Write a validated trajectory as a recording CSV (DESIGN.md §3).
 
     Columns ``t, cmd_x..cmd_rz, cmd_L1..cmd_L6, waypoint`` (the waypoint number 1..M at
     waypoint samples, empty elsewhere). Metadata: ``kind: trajectory``, ``rate_hz``,
     ``geometry`` (relative path when the geometry came from a file), ``feasible``,
     ``first_violation`` and the planning limits. Infeasible trajectories are written too, so
-    the user can see where they fail; the ``feasible`` line says which it is.
+    the user can see where they fail; the ``feasible`` line says which it is. ``columns``
+    adds extra per-sample columns (e.g. ``trigger``, see :mod:`hexview.trajectory.triggers`).
     """
     from hexview.recording import CMD_LEGS, CMD_POSE, write_recording
 
@@ -181,4 +183,6 @@ def save_trajectory_csv(path: str | Path, vt: ValidatedTrajectory,
     wcol = np.full(len(traj), np.nan)
     wcol[traj.waypoint_indices] = np.arange(1, len(traj.waypoint_indices) + 1)
     data["waypoint"] = wcol
+    for name, col in (columns or {}).items():
+        data[name] = np.asarray(col, float)
     return write_recording(path, data, meta)
