@@ -86,6 +86,9 @@ class BeamlineState:
 
     def __post_init__(self) -> None:
         self._rng = random.Random(self.seed)
+        self._frame_key: tuple | None = None
+        self._frame_val: tuple = ()
+        self.target_cs: list[float] = [0.0] * 6
 
 
 # -- rotation helpers (PI convention R = Rx(U)·Ry(V)·Rz(W)) -------------------------------------
@@ -117,13 +120,22 @@ def _apply(a: list[list[float]], v: list[float]) -> list[float]:
     return [sum(a[i][k] * v[k] for k in range(3)) for i in range(3)]
 
 
+def _frame(st: BeamlineState) -> tuple[list[list[float]], list[list[float]], list[float]]:
+    """(R_S, R_Sᵀ, origin) of the enabled system, cached (the servo loop converts often)."""
+    f = st.frames[st.enabled]
+    key = (st.enabled, tuple(f))
+    if st._frame_key != key:
+        rs = _rot(*f[3:])
+        st._frame_key, st._frame_val = key, (rs, _tr(rs), list(f[:3]))
+    return st._frame_val
+
+
 def zero_from_cs(st: BeamlineState, q: list[float]) -> list[float]:
     """Platform pose in ZERO (X..W) for a pose ``q`` commanded in the enabled system."""
     if st.enabled == "ZERO":
         return list(q)
-    f = st.frames[st.enabled]
-    rs, o = _rot(*f[3:]), f[:3]
-    rp = _mul(_mul(rs, _rot(*q[3:])), _tr(rs))
+    rs, rst, o = _frame(st)
+    rp = _mul(_mul(rs, _rot(*q[3:])), rst)
     rsq, rpo = _apply(rs, q[:3]), _apply(rp, o)
     t = [o[i] + rsq[i] - rpo[i] for i in range(3)]
     return t + _uvw(rp)
@@ -133,24 +145,23 @@ def cs_from_zero(st: BeamlineState, p: list[float]) -> list[float]:
     """Inverse of :func:`zero_from_cs`."""
     if st.enabled == "ZERO":
         return list(p)
-    f = st.frames[st.enabled]
-    rs, o = _rot(*f[3:]), f[:3]
+    rs, rst, o = _frame(st)
     rp = _rot(*p[3:])
-    rq = _mul(_mul(_tr(rs), rp), rs)
+    rq = _mul(_mul(rst, rp), rs)
     rpo = _apply(rp, o)
-    t = _apply(_tr(rs), [p[i] - o[i] + rpo[i] for i in range(3)])
+    t = _apply(rst, [p[i] - o[i] + rpo[i] for i in range(3)])
     return t + _uvw(rq)
 
 
 # -- servo model -----------------------------------------------------------------------------
-def _record(st: BeamlineState, target: list[float]) -> None:
+def _record(st: BeamlineState) -> None:
     if not st.rec_on or (st.cycle - st.rec_cycle0 - 1) % st.rtr:
         return
     if any(len(v) >= st.recorder_points for v in st.rec.values()):
         st.rec_on = False
         return
     real_cs = cs_from_zero(st, st.real)
-    tgt_cs = cs_from_zero(st, target)
+    tgt_cs = st.target_cs
     for ch, (axis, opt) in st.drc.items():
         i = AXES.index(axis)
         if opt == 1:
@@ -188,15 +199,14 @@ def servo_tick(server: Any, now: float) -> bool:
             if k >= n:
                 st.running.clear()  # one cycle (WGC 1): the generators stop at the last point
             else:
-                tgt_cs = cs_from_zero(server.beamline, server.target)
                 for g in st.running:
-                    tgt_cs[g - 1] = st.tables[st.wsl[g]][k]
-                server.target = zero_from_cs(st, tgt_cs)
+                    st.target_cs[g - 1] = st.tables[st.wsl[g]][k]
+                server.target = zero_from_cs(st, st.target_cs)
                 st.target_log.append((k, list(server.target)))
                 if (st.cycle - st.wave_cycle0 - 1) % st.table_rate == 0:
                     _triggers(st, k + 1)
         st.real = [y + alpha * (u - y) for y, u in zip(st.real, server.target, strict=True)]
-        _record(st, server.target)
+        _record(st)
         settled = max(abs(a - b) for a, b in zip(st.real, server.target, strict=True)) < 1e-9
         if not st.running and settled:
             st.active = False
@@ -213,6 +223,7 @@ def stop_generators(server: Any) -> None:
     st.running.clear()
     if st.active:
         server.target = list(st.real)
+        st.target_cs = cs_from_zero(st, st.real)
 
 
 def _start(server: Any, gens: list[int]) -> None:
@@ -222,6 +233,7 @@ def _start(server: Any, gens: list[int]) -> None:
         st.t0, st.cycle, st.real = now, 0, list(server.pos)
         st.active = True
     st.wave_cycle0 = st.cycle
+    st.target_cs = cs_from_zero(st, server.target)
     st.running |= set(gens)
     if st.drt == 9:
         st.rec_on, st.rec_cycle0, st.rec = True, st.cycle, {ch: [] for ch in st.drc}

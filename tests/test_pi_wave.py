@@ -108,6 +108,18 @@ def test_recording_from_the_data_recorder_finds_the_servo_lag(wave_run, classic,
     assert names == ["servo_lag"], d["effects"]
     assert d["effects"][0]["params"]["tau_s"] == pytest.approx(TAU, rel=0.02)
     assert d["fit"]["rms_after"] < 0.05 * d["fit"]["rms_before"]
+    # and `hexview diagnose` reads it like any recording
+    from hexview.cli import main
+    from hexview.geometry import save_geometry
+
+    g = wave_run["out"].with_name("g.toml")
+    save_geometry(classic, g)
+    js = wave_run["out"].with_suffix(".json")
+    assert main(["diagnose", str(wave_run["out"]), "--geometry", str(g), "--json", str(js)]) == 0
+    import json
+
+    cli = json.loads(js.read_text())
+    assert [e["name"] for e in cli["effects"]] == ["servo_lag"] and cli["kind"] == "tracking"
 
 
 def test_ideal_mock_servo_diagnoses_clean(classic, move_vt, tmp_path):
@@ -167,9 +179,13 @@ def test_long_wave_is_split_at_rest_or_refused(classic, tmp_path):
     with _mock(wave_points=400) as server:
         ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
         with ctl:
-            res = ctl.stream_wave(vt, out=tmp_path / "seg.csv")
+            res = ctl.stream_wave(vt, out=tmp_path / "seg.csv",
+                                  triggers=TriggerPlan(every=100, width=2))
             targets = list(server.beamline.target_log)
             assert res.completed and res.segments >= 2, res.summary()
+            # every armed pulse fired and ended, across the segment boundaries too
+            levels = [level for _, _, level in server.beamline.trigger_log]
+            assert levels == [1, 0] * len(res.trigger_points)
             tt, want = _resampled(vt.trajectory, 1e-3)
             got = pose_from_pi(np.array([p for _, p in targets]))
             # consecutive segments share their boundary point (the platform rests there)

@@ -315,7 +315,7 @@ def _upload(ctl: PIController, dog: Any, wire: np.ndarray, trig: np.ndarray,
             lines, points, switches = [], [], []
             for p in trig[s:s + 8]:
                 lines += [plan.line, plan.line]
-                points += [int(p) + 1, int(p) + 1 + plan.width]
+                points += [int(p) + 1, min(int(p) + 1 + plan.width, n)]
                 switches += [TWS_HIGH, TWS_LOW]
             dev.TWS(lines, points, switches)
 
@@ -433,7 +433,10 @@ def stream_wave(
     try:
         for s, e in segments:
             seg = table[s:e + 1]
-            seg_trig = trig[(trig >= s) & (trig <= e)] - s
+            # a pulse starting on a boundary point belongs to the next segment (same point,
+            # at rest), so every pulse of a non-final segment ends inside it (clamped)
+            last = e if e == len(table) - 1 else e - 1
+            seg_trig = trig[(trig >= s) & (trig <= last)] - s
             ctl.send_setpoint(seg[0], float(tt[s]), index=s)  # MOV to the first point
             dog = Watchdog(ctl, watchdog_timeout).start()
             try:
