@@ -145,6 +145,11 @@ def run(args: argparse.Namespace) -> int:
                                      watchdog_timeout=args.watchdog or 0.5,
                                      record_rate=args.record_rate)
         else:
+            from hexview.trajectory.triggers import trigger_times
+
+            if not is_sim and trigger_times(args.trajectory).size:
+                say("hexview stream: the trajectory's trigger marks need --mode wave; "
+                    "they are ignored", file=sys.stderr)
             result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta,
                                 realtime=realtime, watchdog_timeout=args.watchdog)
     except ControllerFault as exc:

@@ -8,6 +8,12 @@ controller's own trajectory generator interpolating between setpoints; feedback 
 ``GCSError`` for a non-zero code, which this adapter turns into a latched
 :class:`~hexview.controllers.base.Fault`.
 
+Beamline features (issue 18): :meth:`PIController.stream_wave` runs a trajectory
+hardware-timed from the controller's wave tables and records it with its data recorder
+(:mod:`hexview.controllers.pi_wave`), ``frame=`` commands in a user coordinate system
+(:mod:`hexview.controllers.pi_frames`), and a :class:`~hexview.controllers.pi_wave.TriggerPlan`
+fires a digital output at chosen table points.
+
 Orientation conventions: hexview's ``rx, ry, rz`` compose R = Rz·Ry·Rx about fixed axes;
 PI's ``U, V, W`` are applied U→V→W about moving axes, R = Rx(U)·Ry(V)·Rz(W). The adapter
 converts through the rotation matrix (:func:`pi_from_pose`, :func:`pose_from_pi`).
