@@ -206,23 +206,21 @@ def _slow_vt(classic):
                                  MotionLimits(velocity=[1.0] * 6)))
 
 
-def test_estop_stops_a_running_wave(classic):
+def test_estop_stops_a_running_wave(classic, tmp_path):
     vt = _slow_vt(classic)
     with _mock() as server:
         ctl = PIController(classic, server.host, server.port, velocity=50.0, timeout=2.0)
         with ctl:
-            started = threading.Event()
             box = {}
 
             def run():
-                box["res"] = ctl.stream_wave(vt)
+                box["res"] = ctl.stream_wave(vt, out=tmp_path / "stopped.csv")
 
             th = threading.Thread(target=run)
             th.start()
             end = time.monotonic() + 20
             while not server.beamline.running and time.monotonic() < end:
                 time.sleep(0.005)
-            started.set()
             time.sleep(0.3)
             ctl.estop("beamline e-stop")
             th.join(10)
@@ -236,6 +234,10 @@ def test_estop_stops_a_running_wave(classic):
             assert 0.05 < x < 2.9  # stopped on the way, not at the end
             time.sleep(0.1)
             assert ctl.read_feedback().meas_pose[0] == pytest.approx(x, abs=1e-6)
+    # the recorder's record up to the stop is written, marked with the fault
+    rec = read_recording(tmp_path / "stopped.csv")
+    assert "estop" in rec.metadata["fault"] and 0.2 < rec.t[-1] < vt.trajectory.duration
+    assert rec.data["meas_x"][-1] == pytest.approx(x, abs=1e-4)
 
 
 def test_watchdog_stops_a_wave_on_a_hung_link(classic):

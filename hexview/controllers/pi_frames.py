@@ -19,7 +19,6 @@ a controller (docs/controllers.md).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,7 +121,3 @@ def parse_klt(answer: str) -> dict[str, tuple[float, ...]]:
             continue
     return out
 
-
-def _check_names(names: Sequence[str]) -> None:  # pragma: no cover - tiny guard
-    for n in names:
-        UserFrame(n, (0.0,) * 6)

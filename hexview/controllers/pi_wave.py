@@ -429,6 +429,7 @@ def stream_wave(
     fault: Fault | None = None
     interrupted = False
     sample_s: float | None = None
+    started_at: float | None = None  # trajectory time of the running segment's first point
     done = 0
     try:
         for s, e in segments:
@@ -445,6 +446,8 @@ def stream_wave(
                     ctl, dog, ctl._wire_from_pose(seg), st, triggers, record_rate))
                 dog.feed()
                 ctl._wave_running = True
+                started_at = float(tt[s]) if not rows else max(
+                    float(tt[s]), float(rows[-1][-1, 0]) + (sample_s or point_s))
                 ctl._guard(lambda: ctl._dev.WGO(list(GENERATORS), [1] * 6))
                 _wait_generators(ctl, dog, (e - s + 1) * point_s * 2 + 10.0)
             finally:
@@ -456,9 +459,8 @@ def stream_wave(
             sample_s, data = _read_recorder(ctl)
             # a later segment starts after the previous one's recorded settling (the platform
             # waited at rest while it was uploaded), so that t never decreases
-            t_start = float(tt[s]) if not rows else max(float(tt[s]),
-                                                        float(rows[-1][-1, 0]) + sample_s)
-            rows.append(_rows(ctl, data, t_start, sample_s))
+            rows.append(_rows(ctl, data, started_at, sample_s))
+            started_at = None
             done += e - s + 1 - (1 if done else 0)
             ctl.checker.prime(seg[-1])
     except ControllerFault as exc:
@@ -470,6 +472,13 @@ def stream_wave(
         ctl._wave_running = False
         ctl.wait_for_stop()
         fault = ctl.fault or fault
+    if fault is not None and out is not None and ctl.connected and started_at is not None:
+        # what the recorder holds up to the stop is the most useful record of the fault
+        try:
+            sample_s, data = _read_recorder(ctl)
+            rows.append(_rows(ctl, data, started_at, sample_s))
+        except Exception:  # noqa: BLE001 - best effort after a fault
+            pass
     rec_rows = 0
     if out is not None and rows:
         rec_rows = _write(ctl, Path(out), np.vstack(rows), sample_s, point_s, servo_s,
