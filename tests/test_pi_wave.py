@@ -162,6 +162,21 @@ def test_infeasible_table_point_is_refused_before_upload(classic, move_vt):
             assert f.kind is FaultKind.SETPOINT_LIMIT and "wave table point" in f.message
             assert "above its maximum 1.5" in f.message
             assert not any(c.startswith(("WAV", "WGO", "MOV")) for c in server.commands())
+        # a table point beyond the stroke in a "validated" trajectory (a planner bug, a
+        # hand-edited array): the adapter's own check refuses it, not the planner's report
+        import dataclasses
+
+        poses = np.array(move_vt.trajectory.poses)
+        poses[700, 2] = 40.0
+        bad = dataclasses.replace(move_vt, trajectory=dataclasses.replace(
+            move_vt.trajectory, poses=poses))
+        ctl = PIController(classic, server.host, server.port, timeout=2.0)
+        with ctl:
+            with pytest.raises(ControllerFault) as e:
+                ctl.stream_wave(bad)
+            assert "stroke_high" in e.value.fault.message
+            assert "wave table point" in e.value.fault.message
+            assert not any(c.startswith(("WAV", "WGO", "MOV")) for c in server.commands())
         # the controller's travel range (TMX?) in PI's axes is checked for every point too
         ctl = PIController(classic, server.host, server.port, timeout=2.0)
         with ctl:
