@@ -429,6 +429,7 @@ class PIController(ControllerAdapter):
 
     def _halt(self) -> None:
         self._dev.HLT(list(PI_AXES), noraise=True)
+        self._stop_generators_quietly(self._dev)
 
     def _hard_stop(self) -> bool:
         """``STP`` on the open connection; if that is busy or dead, abort it, reconnect once
