@@ -15,6 +15,10 @@ Test hooks: :meth:`GCSMockServer.drop_connections` closes every client socket no
 ``stop_on_disconnect`` makes the mock halt when a client goes away; ``accept_new=False``
 refuses further connections; :attr:`GCSMockServer.log` records ``(connection, command)``.
 
+The beamline features (wave tables and generators, a servo model with a first-order lag, the
+data recorder, KSD coordinate systems, trigger outputs) live in :mod:`gcs_wave_mock`; this
+module only calls its hooks (``beamline_options=`` configures them).
+
 What this mock does *not* know about a real controller is listed in docs/controllers.md.
 """
 
