@@ -34,6 +34,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="keep a JSON summary of the viewer state (pose, feasibility, port, "
                    "saved files) in FILE, rewritten after every change; read-only, for scripts "
                    "and tests")
+    p.add_argument("--view", choices=("machine", "workspace"), default="machine",
+                   help="first view of every tab: the whole machine (default) or the "
+                   "workspace view (camera on the workspace, machine as outlines)")
     p.set_defaults(func=run)
 
 
@@ -51,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         run_viewer(geom, host=args.host, port=args.port, out_dir=args.out_dir,
                    state_file=args.state_file, hdri=not args.no_hdri,
-                   cloud_points=args.points)
+                   cloud_points=args.points, initial_view=args.view)
     except OSError as exc:  # e.g. --host names an interface this machine doesn't have
         raise UserError(f"cannot start the viewer on {args.host}:{args.port}: {exc}") from None
     return 0

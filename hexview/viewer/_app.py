@@ -88,6 +88,8 @@ class HexapodViewer:
         with :meth:`add_panel`.
     server : viser.ViserServer, optional
         Use an existing server instead of starting one.
+    initial_view : {"machine", "workspace"}
+        What tabs show first: the whole machine, or the workspace view (see the *View* panel).
     """
 
     def __init__(
@@ -103,7 +105,12 @@ class HexapodViewer:
         panels: Sequence[PanelFactory] | None = None,
         server: viser.ViserServer | None = None,
         label: str = "hexview",
+        initial_view: str = "machine",
     ) -> None:
+        if initial_view not in ("machine", "workspace"):
+            raise ValueError(f"initial_view must be 'machine' or 'workspace', got "
+                             f"{initial_view!r}")
+        self.initial_view = initial_view
         geometry = default_geometry() if geometry is None else geometry
         self.state = MachineState(geometry)
         self.out_dir = Path(out_dir) if out_dir is not None else Path.cwd() / "hexview_out"

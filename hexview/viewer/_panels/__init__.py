@@ -9,6 +9,7 @@ from hexview.viewer._panels.geometry import GeometryPanel
 from hexview.viewer._panels.pose import PosePanel
 from hexview.viewer._panels.readout import ReadoutPanel
 from hexview.viewer._panels.trajectory import TrajectoryPanel
+from hexview.viewer._panels.view import ViewPanel
 from hexview.viewer._panels.workspace import WorkspacePanel
 
 __all__ = [
@@ -19,9 +20,10 @@ __all__ = [
     "PosePanel",
     "ReadoutPanel",
     "TrajectoryPanel",
+    "ViewPanel",
     "WorkspacePanel",
 ]
 
 #: Panels a default viewer builds, top to bottom.
 DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, ExportPanel,
-                  TrajectoryPanel, ControllerPanel)
+                  TrajectoryPanel, ControllerPanel, ViewPanel)

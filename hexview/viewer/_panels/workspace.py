@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import viser
 
-from hexview.viewer._scene_math import SCALE, margin_colors
+from hexview.viewer._scene_math import SCALE
 from hexview.viewer._state import Snapshot
 from hexview.viewer._worker import LatestWorker
 
@@ -31,16 +31,13 @@ CLOUD_NODE = "/workspace/cloud"
 BOUNDARY_NODE = "/workspace/boundary"
 
 
-def _colors(values: np.ndarray) -> np.ndarray:
-    """(N, 3) uint8 colours for cloud values (export's colour map when available)."""
-    try:
-        from hexview.export import colors_from_values
-    except ImportError:  # export module not there yet: a simple red→green ramp
-        v = np.asarray(values, dtype=float)
-        span = np.ptp(v) if v.size else 0.0
-        t = (v - v.min()) / span if span > 0 else np.ones_like(v)
-        return margin_colors(0.7 * t)
-    return np.asarray(colors_from_values(values))[:, :3]
+def _colors(values: np.ndarray, value_name: str) -> tuple[np.ndarray, tuple[float, float]]:
+    """(N, 3) uint8 colours of cloud values and their range (the legend's), see
+    :mod:`hexview.viewer._colormap`."""
+    from hexview.viewer._colormap import cloud_colors, value_range
+
+    lo, hi = value_range(value_name, values)
+    return cloud_colors(values, lo, hi), (lo, hi)
 
 
 class WorkspacePanel:
@@ -56,6 +53,10 @@ class WorkspacePanel:
         self.mesh_ms: float | None = None
         self.cloud_orientation: list[float] | None = None
         self.error: str | None = None
+        self.color_range: tuple[float, float] | None = None
+        """(vmin, vmax) of the cloud's colour map (in ``cloud.value_name`` units)."""
+        self._hidden = False
+        self._cloud_listeners: list = []
         self._lock = threading.Lock()
         self._cloud_key: tuple | None = None
         self._mesh_key: tuple | None = None
@@ -77,7 +78,7 @@ class WorkspacePanel:
                                              initial_value="margin",
                                              hint="margin: smallest normalised constraint "
                                              "margin; tilt: largest tilt reachable there")
-            self.point_size = gui.add_slider("point size (mm)", min=0.5, max=10.0, step=0.5,
+            self.point_size = gui.add_slider("point size (mm)", min=0.1, max=10.0, step=0.1,
                                              initial_value=2.5)
             self.info = gui.add_markdown(self.error or "…")
         if ws is None:
@@ -108,6 +109,18 @@ class WorkspacePanel:
     def _on_pose_set(self, pose: np.ndarray, _source: object) -> None:
         if self.cloud_orientation is None or not np.array_equal(pose[3:], self.cloud_orientation):
             self.request()
+
+    def on_cloud(self, cb):
+        """Call ``cb(panel)`` after every recomputed cloud (from the cloud worker)."""
+        self._cloud_listeners.append(cb)
+        return cb
+
+    def set_cloud_hidden(self, hidden: bool) -> None:
+        """Hide the cloud node while another panel draws a cut-away of it (the toggle and
+        the computation are unaffected)."""
+        self._hidden = bool(hidden)
+        if self._pc is not None:
+            self._pc.visible = bool(self.show_cloud.value) and not self._hidden
 
     def _on_point_size(self, _e: viser.GuiEvent) -> None:
         if self._pc is not None:
@@ -147,7 +160,8 @@ class WorkspacePanel:
                                       color_by=color_by, seed=0)
                 self.cloud_ms = 1e3 * (time.perf_counter() - t0)
                 pts = ((np.asarray(cloud.points) + offset) * SCALE).astype(np.float32)
-                cols = _colors(cloud.values) if len(pts) else np.zeros((0, 3), np.uint8)
+                cols, crange = (_colors(cloud.values, cloud.value_name) if len(pts)
+                                else (np.zeros((0, 3), np.uint8), (0.0, 1.0)))
                 with self._lock:
                     if self._pc is None:
                         self._pc = scene.add_point_cloud(
@@ -160,8 +174,11 @@ class WorkspacePanel:
                             self._pc.colors = cols
                     self.cloud, self._cloud_key = cloud, key
                     self.cloud_orientation = list(orient)
+                    self.color_range = crange
+                for cb in self._cloud_listeners:
+                    cb(self)
             if self._pc is not None:
-                self._pc.visible = True
+                self._pc.visible = not self._hidden
         elif self._pc is not None:
             self._pc.visible = False
 
