@@ -160,6 +160,39 @@ def test_workspace_view_legend_and_path(page, viewer):
     print(f"path pixels: {path_px}")
     assert path_px > 500, f"{path_px} path pixels"
     _checkbox(page, "show path", True)
-
     _keep("viewer-workspace-view.png", full)
     _keep("viewer-workspace-path.png", with_path)
+
+    # -- the projections: three images in the panel, saved as PNG and SVG ----------------
+    st = wait_until(lambda: (s := viewer.state())["projections"]["regen_ms"] and s, 30,
+                    "the projections")
+    assert st["projections"]["views"] == ["xy", "xz", "yz"]
+    widths = [im.evaluate("e => e.naturalWidth") for im in page.locator("img").all()]
+    assert widths.count(330) == 3, widths
+    n = len(st["saved"])
+    click_button(page, "Save projections (PNG + SVG)")
+    saved = wait_until(lambda: len(s := viewer.state()["saved"]) >= n + 6 and s[n:], 60,
+                       "the saved projections")
+    assert sorted(Path(p).suffix for p in saved) == [".png"] * 3 + [".svg"] * 3
+    for p in map(Path, saved):
+        assert p.stat().st_size > 5000, p
+        if p.suffix == ".svg":
+            assert p.read_text().lstrip().startswith("<?xml")
+        _keep(f"viewer-projection-{p.stem.split('-')[1]}{p.suffix}", p)
+
+    # -- report screenshot: 1920x1080, legend in the lower-left corner, white / clear -----
+    from PIL import Image
+
+    report = _shot(page, viewer, "Save screenshot (report)")
+    assert report.shape == (1080, 1920, 3)
+    corner = report[-220:, :520]
+    assert (np.abs(corner - 255).sum(-1) > 60).mean() > 0.05  # the colour bar and its text
+    _keep("viewer-report-1920x1080.png", report)
+    _dropdown(page, "screenshot background", "transparent")
+    n = len(viewer.state()["saved"])
+    click_button(page, "Save screenshot (report)")
+    saved = wait_until(lambda: len(s := viewer.state()["saved"]) > n and s, 60, "report")
+    clear = np.asarray(Image.open(saved[-1]))
+    assert clear.shape == (1080, 1920, 4)
+    assert (clear[..., 3] == 0).mean() > 0.2  # background left transparent
+    assert (clear[-200:-25, 25:460, 3] == 255).all()  # the legend (1.5 × 300×125 px) is opaque

@@ -276,7 +276,8 @@ def _draw_view(fig: Any, col: int, ncols: int, view: PlaneView,
         for n, (a, b) in enumerate(view.waypoints, start=1):
             ax.annotate(str(n), (a, b), fontsize=6.5, ha="center", va="center", color="white",
                         bbox={"boxstyle": "circle,pad=0.15", "fc": "#2c2c8c", "ec": "none"})
-    ax.plot(*view.pose, marker="o", ms=6, mfc=BAD_COLOR, mec="black", mew=0.8, ls="none")
+    ax.plot(*view.pose, marker="o", ms=6, mfc=BAD_COLOR, mec="black", mew=0.8, ls="none",
+            zorder=10)  # over the waypoint numbers: playback sits on them
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel(_LABELS[i], fontsize=7, labelpad=1)
     ax.set_ylabel(_LABELS[j], fontsize=7, labelpad=1)

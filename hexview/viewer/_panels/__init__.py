@@ -7,6 +7,7 @@ from hexview.viewer._panels.controller import ControllerPanel
 from hexview.viewer._panels.export import ExportPanel
 from hexview.viewer._panels.geometry import GeometryPanel
 from hexview.viewer._panels.pose import PosePanel
+from hexview.viewer._panels.projections import ProjectionsPanel
 from hexview.viewer._panels.readout import ReadoutPanel
 from hexview.viewer._panels.trajectory import TrajectoryPanel
 from hexview.viewer._panels.view import ViewPanel
@@ -18,6 +19,7 @@ __all__ = [
     "ExportPanel",
     "GeometryPanel",
     "PosePanel",
+    "ProjectionsPanel",
     "ReadoutPanel",
     "TrajectoryPanel",
     "ViewPanel",
@@ -26,4 +28,4 @@ __all__ = [
 
 #: Panels a default viewer builds, top to bottom.
 DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, ExportPanel,
-                  TrajectoryPanel, ControllerPanel, ViewPanel)
+                  TrajectoryPanel, ControllerPanel, ViewPanel, ProjectionsPanel)

@@ -11,6 +11,8 @@ outlines ride on the machine's own frames): ``/view/legs``, ``/view/scale/box``,
 from __future__ import annotations
 
 import threading
+import time
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -19,6 +21,7 @@ import viser
 from hexview.viewer import _colormap as cm
 from hexview.viewer import _framing as fr
 from hexview.viewer import _scene_math as sm
+from hexview.viewer._report import RESOLUTIONS, compose_report, parse_resolution
 from hexview.viewer._worker import LatestWorker
 
 if TYPE_CHECKING:
@@ -96,6 +99,13 @@ class ViewPanel:
             self.path_front = gui.add_checkbox(
                 "path in front of cloud", True, hint="workspace view with a plan: only the "
                 "part of the cloud behind the path is drawn, dimmed")
+            self.resolution = gui.add_dropdown("screenshot size", RESOLUTIONS,
+                                               initial_value="1920×1080")
+            self.background = gui.add_dropdown("screenshot background",
+                                               ("white", "transparent"), initial_value="white")
+            self.report_button = gui.add_button(
+                "Save screenshot (report)", hint="this tab's view at the chosen size, with the "
+                "legend; the scale box labels are in the 3D view")
             self.legend_image = gui.add_image(np.full((8, 8, 3), 255, np.uint8),
                                               label="colour legend", format="png")
             self.legend_md = gui.add_markdown("")
@@ -105,6 +115,7 @@ class ViewPanel:
         self.show_path.on_update(lambda _e: self._apply_path_visibility())
         self.path_front.on_update(lambda _e: self._recut.request())
         self.auto_size.on_update(lambda _e: self._auto_point_size())
+        self.report_button.on_click(self._on_report)
 
         self._recut = LatestWorker(self._draw_cut, name="hexview-cut")
         app.on_frame(self._on_frame)
@@ -412,6 +423,48 @@ class ViewPanel:
             self._cut_dir, self.cut_points = d, int(keep.sum())
             ws.set_cloud_hidden(True)
         self.app.write_state()
+
+    # -- report screenshot ---------------------------------------------------------------------
+    def save_report_screenshot(self, client: viser.ClientHandle | None = None,
+                               size: tuple[int, int] | None = None,
+                               background: str | None = None,
+                               timeout: float = 60.0) -> Path:
+        """Render ``client``'s view (default: the first tab) at ``size`` (default: the
+        dropdown's) on a white or transparent background, with the legend → PNG."""
+        from PIL import Image
+
+        if client is None:
+            clients = list(self.app.server.get_clients().values())
+            if not clients:
+                raise RuntimeError("no browser tab is connected; a screenshot needs one")
+            client = clients[0]
+        w, h = size or parse_resolution(str(self.resolution.value))
+        bg = background or str(self.background.value)
+        render = client.get_render(height=h, width=w, transport_format="png", timeout=timeout)
+        leg = self.legend()
+        img = compose_report(np.asarray(render), None if leg is None else cm.legend_image(leg),
+                             bg)
+        export = self.app.panels.get("ExportPanel")
+        folder = Path(export.folder.value.strip() if export is not None
+                      else self.app.out_dir).expanduser()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = (folder / f"hexview-report-{w}x{h}-{bg}-{time.strftime('%Y%m%d-%H%M%S')}"
+                         f".png").resolve()
+        Image.fromarray(img).save(path)
+        self.app.saved.append(str(path))
+        self.app.write_state()
+        return path
+
+    def _on_report(self, event: viser.GuiEvent) -> None:
+        try:
+            path = self.save_report_screenshot(event.client)
+        except Exception as exc:  # a GUI action: report, don't kill the callback thread
+            if event.client is not None:
+                event.client.add_notification("Not saved", f"screenshot failed: {exc}",
+                                              color="red", auto_close_seconds=8.0)
+            return
+        if event.client is not None:
+            event.client.add_notification("Saved", str(path), auto_close_seconds=5.0)
 
     # -- path overlays -------------------------------------------------------------------------
     def _on_plan(self) -> None:
