@@ -137,7 +137,7 @@ def nice_ticks(lo: float, hi: float, target: int = 5) -> np.ndarray:
         return np.array([float(lo)])
     raw = span / max(target, 1)
     mag = 10.0 ** np.floor(np.log10(raw))
-    step = next(m * mag for m in (1.0, 2.0, 5.0, 10.0) if m * mag >= raw)
+    step = min((m * mag for m in (1.0, 2.0, 5.0, 10.0)), key=lambda st: abs(np.log(st / raw)))
     start = np.ceil(lo / step - 1e-9) * step
     ticks = np.arange(start, hi + 1e-9 * span, step)
     return np.round(ticks, 9) + 0.0  # + 0.0 turns -0.0 into 0.0 for the labels
