@@ -91,8 +91,11 @@ def test_projection_figures_save_png_and_svg(geom, tmp_path):
     assert "<svg" in text and "-58.9" in text  # the axis-limit tick label
     with pytest.raises(ValueError, match="png or .svg"):
         pj.save_figure(fig, tmp_path / "xz.jpg")
-    both = pj.split_image(pj.figure_image(pj.projections_figure(proj)), 3)
-    assert [b.shape for b in both] == [(300, 330, 3)] * 3
+    # a reused canvas draws the same picture as a new one
+    canvas = pj.ProjectionCanvas()
+    canvas.update(proj.views["xy"], proj.orientation)
+    again = pj.figure_image(canvas.update(view, proj.orientation))
+    assert np.abs(again.astype(int) - img).max() == 0
 
 
 def test_frame_points_fits_every_point_tightly():

@@ -36,10 +36,9 @@ __all__ = [
     "compute_projections",
     "figure_image",
     "outline_points",
+    "ProjectionCanvas",
     "projection_figure",
-    "projections_figure",
     "save_figure",
-    "split_image",
 ]
 
 #: plane → (horizontal axis, vertical axis, normal axis), indices into (x, y, z).
@@ -219,94 +218,131 @@ BAD_COLOR = "#d7301f"
 LIMIT_COLOR = "#b2182b"
 
 
-def projection_figure(view: PlaneView, orientation: tuple[float, float, float],
-                      size_px: tuple[int, int] = (330, 300), dpi: int = 100) -> Any:
-    """A matplotlib Figure (Agg canvas) of one view; see the module docstring."""
-    fig = _figure(size_px, dpi)
-    _draw_view(fig, 0, 1, view, orientation)
-    return fig
+class ProjectionCanvas:
+    """A persistent matplotlib Figure (Agg canvas) for one view, updated in place.
 
+    Re-creating a figure costs most of its draw time in new axes, ticks and texts; the live
+    panel keeps one canvas per plane and only swaps the data of its artists.
+    """
 
-def projections_figure(proj: Projections, size_px: tuple[int, int] = (330, 300),
-                       dpi: int = 100) -> Any:
-    """The three views side by side in one Figure (one draw pass for the live panel; crop
-    with :func:`split_image`)."""
-    fig = _figure((size_px[0] * len(proj.views), size_px[1]), dpi)
-    for c, view in enumerate(proj.views.values()):
-        _draw_view(fig, c, len(proj.views), view, proj.orientation)
-    return fig
+    def __init__(self, size_px: tuple[int, int] = (330, 300), dpi: int = 100) -> None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.patches import PathPatch
+        from matplotlib.path import Path as MplPath
 
-
-def split_image(img: np.ndarray, n: int) -> list[np.ndarray]:
-    """Cut a side-by-side image of ``n`` views into ``n`` images."""
-    w = img.shape[1] // n
-    return [img[:, c * w:(c + 1) * w].copy() for c in range(n)]
-
-
-def _figure(size_px: tuple[int, int], dpi: int) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi, facecolor="white")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _draw_view(fig: Any, col: int, ncols: int, view: PlaneView,
-               orientation: tuple[float, float, float]) -> None:
-    i, j, k = view.axes
-    x0, w = col / ncols, 1.0 / ncols
-    ax = fig.add_axes((x0 + 0.19 * w, 0.15, 0.66 * w, 0.66))
-    # filled from the outline polylines themselves (contourf would contour the grids again)
-    for line in view.outline:
-        ax.fill(line[:, 0], line[:, 1], color="#e6e6e6", lw=0)
-    for line in view.slice_lines:
-        ax.fill(line[:, 0], line[:, 1], color="#c6dbef", lw=0)
-    for line in view.outline:
-        ax.plot(line[:, 0], line[:, 1], color=OUTLINE_COLOR, lw=1.0)
-    for line in view.slice_lines:
-        ax.plot(line[:, 0], line[:, 1], color=SLICE_COLOR, lw=1.2)
-    if view.path is not None and len(view.path):
-        p = view.path
-        ax.plot(p[:, 0], p[:, 1], color=PATH_COLOR, lw=1.4)
-        if view.path_bad is not None and view.path_bad.any():
-            bad = np.where(view.path_bad, p[:, 1], np.nan)
-            ax.plot(p[:, 0], bad, color=BAD_COLOR, lw=2.6)
-    if view.waypoints is not None:
-        for n, (a, b) in enumerate(view.waypoints, start=1):
-            ax.annotate(str(n), (a, b), fontsize=6.5, ha="center", va="center", color="white",
-                        bbox={"boxstyle": "circle,pad=0.15", "fc": "#2c2c8c", "ec": "none"})
-    ax.plot(*view.pose, marker="o", ms=6, mfc=BAD_COLOR, mec="black", mew=0.8, ls="none",
-            zorder=10)  # over the waypoint numbers: playback sits on them
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel(_LABELS[i], fontsize=7, labelpad=1)
-    ax.set_ylabel(_LABELS[j], fontsize=7, labelpad=1)
-    ax.tick_params(labelsize=6.5, length=2.5)
-    ax.grid(True, lw=0.3, color="#bbbbbb")
-    if view.limits is not None:
+        self._path_cls = MplPath
+        fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi, facecolor="white")
+        FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.19, 0.15, 0.66, 0.66))
+        ax.tick_params(labelsize=6.5, length=2.5)
+        ax.grid(True, lw=0.3, color="#bbbbbb")
+        empty = MplPath(np.zeros((1, 2)))
+        self.fill_outline = ax.add_patch(PathPatch(empty, fc="#e6e6e6", ec="none"))
+        self.fill_slice = ax.add_patch(PathPatch(empty, fc="#c6dbef", ec="none"))
+        (self.outline,) = ax.plot([], [], color=OUTLINE_COLOR, lw=1.0)
+        (self.slice,) = ax.plot([], [], color=SLICE_COLOR, lw=1.2)
+        (self.path,) = ax.plot([], [], color=PATH_COLOR, lw=1.4)
+        (self.bad,) = ax.plot([], [], color=BAD_COLOR, lw=2.6)
+        (self.wp,) = ax.plot([], [], ls="none", marker="o", ms=8, mfc="#2c2c8c", mec="none")
+        (self.pose,) = ax.plot([], [], marker="o", ms=6, mfc=BAD_COLOR, mec="black", mew=0.8,
+                               ls="none", zorder=10)  # over the waypoint marks
+        self.wp_labels: list[Any] = []
+        top, right = ax.get_xaxis_transform(), ax.get_yaxis_transform()
+        self.vlines = [ax.axvline(0, color=LIMIT_COLOR, lw=0.5, ls=":", visible=False)
+                       for _ in range(2)]
+        self.hlines = [ax.axhline(0, color=LIMIT_COLOR, lw=0.5, ls=":", visible=False)
+                       for _ in range(2)]
         # the single-axis limits: red ticks with their values outside the top and right
         # spines (axes-fraction transforms; cheaper to draw than secondary axes)
-        (h0, h1), (v0, v1) = view.limits
-        top, right = ax.get_xaxis_transform(), ax.get_yaxis_transform()
-        for h in (h0, h1):
-            ax.axvline(h, color=LIMIT_COLOR, lw=0.5, ls=":")
-            ax.plot([h, h], [1.0, 1.03], color=LIMIT_COLOR, lw=1.2, transform=top,
-                    clip_on=False)
-            ax.text(h, 1.04, f"{h:.1f}", transform=top, fontsize=6, color=LIMIT_COLOR,
-                    ha="center", va="bottom")
-        for v in (v0, v1):
-            ax.axhline(v, color=LIMIT_COLOR, lw=0.5, ls=":")
-            ax.plot([1.0, 1.03], [v, v], color=LIMIT_COLOR, lw=1.2, transform=right,
-                    clip_on=False)
-            ax.text(1.04, v, f"{v:.1f}", transform=right, fontsize=6, color=LIMIT_COLOR,
-                    ha="left", va="center")
-    rx, ry, rz = orientation
-    title = (f"{view.plane.upper()}: slice {'xyz'[k]} = {view.slice_at:.1f} mm at "
-             f"(rx, ry, rz) = ({rx:.1f}, {ry:.1f}, {rz:.1f})°")
-    fig.text(x0 + 0.5 * w, 0.985, title, fontsize=6.5, ha="center", va="top")
-    fig.text(x0 + 0.5 * w, 0.935, "grey: projection · blue: slice · red ticks: axis limits",
-             fontsize=5.8, ha="center", va="top", color="#555555")
-    return fig
+        self.vticks = [ax.plot([], [], color=LIMIT_COLOR, lw=1.2, transform=top,
+                               clip_on=False)[0] for _ in range(2)]
+        self.hticks = [ax.plot([], [], color=LIMIT_COLOR, lw=1.2, transform=right,
+                               clip_on=False)[0] for _ in range(2)]
+        self.vtexts = [ax.text(0, 1.04, "", transform=top, fontsize=6, color=LIMIT_COLOR,
+                               ha="center", va="bottom") for _ in range(2)]
+        self.htexts = [ax.text(1.04, 0, "", transform=right, fontsize=6, color=LIMIT_COLOR,
+                               ha="left", va="center") for _ in range(2)]
+        self.title = fig.text(0.5, 0.985, "", fontsize=6.5, ha="center", va="top")
+        fig.text(0.5, 0.935, "grey: projection · blue: slice · red ticks: axis limits",
+                 fontsize=5.8, ha="center", va="top", color="#555555")
+        self.fig, self.ax = fig, ax
+
+    def _compound(self, lines: list[np.ndarray]) -> Any:
+        if not lines:
+            return self._path_cls(np.zeros((1, 2)))
+        return self._path_cls.make_compound_path(*(self._path_cls(ln, closed=True)
+                                                   for ln in lines))
+
+    @staticmethod
+    def _joined(lines: list[np.ndarray]) -> np.ndarray:
+        """Polylines as one array with NaN rows between them (one Line2D draws them all)."""
+        if not lines:
+            return np.zeros((0, 2))
+        gap = np.full((1, 2), np.nan)
+        return np.concatenate([part for ln in lines for part in (ln, gap)])
+
+    def update(self, view: PlaneView, orientation: tuple[float, float, float]) -> Any:
+        """Show ``view``; returns the Figure."""
+        i, j, k = view.axes
+        ax = self.ax
+        self.fill_outline.set_path(self._compound(view.outline))
+        self.fill_slice.set_path(self._compound(view.slice_lines))
+        self.outline.set_data(*self._joined(view.outline).T)
+        self.slice.set_data(*self._joined(view.slice_lines).T)
+        p = view.path if view.path is not None else np.zeros((0, 2))
+        self.path.set_data(p[:, 0], p[:, 1])
+        bad = (np.where(view.path_bad, p[:, 1], np.nan) if view.path_bad is not None
+               and len(p) else np.zeros(0))
+        self.bad.set_data(p[:, 0] if len(bad) else [], bad)
+        w = view.waypoints if view.waypoints is not None else np.zeros((0, 2))
+        self.wp.set_data(w[:, 0], w[:, 1])
+        for t in self.wp_labels:
+            t.remove()
+        self.wp_labels = [ax.text(a, b, str(n), fontsize=5.5, color="white", ha="center",
+                                  va="center", zorder=9)
+                          for n, (a, b) in enumerate(w, start=1)]
+        self.pose.set_data([view.pose[0]], [view.pose[1]])
+        pts = [self._joined(view.outline), self._joined(view.slice_lines), p, w,
+               view.pose[None]]
+        if view.limits is not None:
+            (h0, h1), (v0, v1) = view.limits
+            pts.append(np.array([[h0, v0], [h1, v1]]))
+            for n, h in enumerate((h0, h1)):
+                self.vlines[n].set_xdata([h, h])
+                self.vticks[n].set_data([h, h], [1.0, 1.03])
+                self.vtexts[n].set_position((h, 1.04))
+                self.vtexts[n].set_text(f"{h:.1f}")
+            for n, v in enumerate((v0, v1)):
+                self.hlines[n].set_ydata([v, v])
+                self.hticks[n].set_data([1.0, 1.03], [v, v])
+                self.htexts[n].set_position((1.04, v))
+                self.htexts[n].set_text(f"{v:.1f}")
+        for a in (*self.vlines, *self.hlines, *self.vticks, *self.hticks, *self.vtexts,
+                  *self.htexts):
+            a.set_visible(view.limits is not None)
+        allp = np.concatenate([q for q in pts if len(q)])
+        allp = allp[np.isfinite(allp).all(axis=1)]
+        # equal mm per pixel on both axes: widen the shorter data range to the box's ratio
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
+        centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * 1.06 + 0.5
+        box = ax.get_position()
+        ratio = (box.height * self.fig.get_figheight()) / (box.width * self.fig.get_figwidth())
+        half = np.maximum(half, [half[1] / ratio, half[0] * ratio])
+        ax.set_xlim(centre[0] - half[0], centre[0] + half[0])
+        ax.set_ylim(centre[1] - half[1], centre[1] + half[1])
+        ax.set_xlabel(_LABELS[i], fontsize=7, labelpad=1)
+        ax.set_ylabel(_LABELS[j], fontsize=7, labelpad=1)
+        rx, ry, rz = orientation
+        self.title.set_text(f"{view.plane.upper()}: slice {'xyz'[k]} = {view.slice_at:.1f} mm "
+                            f"at (rx, ry, rz) = ({rx:.1f}, {ry:.1f}, {rz:.1f})°")
+        return self.fig
+
+
+def projection_figure(view: PlaneView, orientation: tuple[float, float, float],
+                      size_px: tuple[int, int] = (330, 300), dpi: int = 100) -> Any:
+    """A new matplotlib Figure (Agg canvas) of one view; see the module docstring."""
+    return ProjectionCanvas(size_px, dpi).update(view, orientation)
 
 
 def figure_image(fig: Any) -> np.ndarray:

@@ -36,6 +36,8 @@ class ProjectionsPanel:
         self.regen_ms: list[float] = []
         """Wall time of the last regenerations (compute + draw), ms; last 50."""
         self.error: str | None = None
+        # one persistent canvas per plane, used by the worker thread only
+        self._canvases = {p: pj.ProjectionCanvas() for p in pj.PLANES}
         gui = app.server.gui
         with gui.add_folder("Projections"):
             self.live = gui.add_checkbox("XY / XZ / YZ views", True,
@@ -106,7 +108,8 @@ class ProjectionsPanel:
     def _job(self) -> None:
         t0 = time.perf_counter()
         proj = self.compute()
-        imgs = {name: pj.figure_image(fig) for name, fig in self.figures(proj).items()}
+        imgs = {name: pj.figure_image(self._canvases[name].update(view, proj.orientation))
+                for name, view in proj.views.items()}
         ms = 1e3 * (time.perf_counter() - t0)
         with self.app.server.atomic():
             for name, img in imgs.items():
