@@ -116,14 +116,15 @@ def test_frame_points_fits_every_point_tightly():
 
 
 def test_point_size_follows_density_and_is_clamped_in_pixels():
+    """viser draws 2 × point_size across; the drawn diameter is what gets chosen."""
     fov, hpx = np.radians(50.0), 720
     near = fr.point_size_m(100_000, 3e5, 0.3, fov, hpx)
-    assert near == pytest.approx(0.8 * (3e5 / 1e5) ** (1 / 3) * 1e-3)  # 0.8 × spacing
+    assert 2 * near == pytest.approx(0.8 * (3e5 / 1e5) ** (1 / 3) * 1e-3)  # 0.8 × spacing
     px_per_m = 0.5 * hpx / np.tan(0.5 * fov)
     far = fr.point_size_m(100_000, 3e5, 20.0, fov, hpx)  # would be sub-pixel: clamped up
-    assert far * px_per_m / 20.0 == pytest.approx(1.6)
+    assert 2 * far * px_per_m / 20.0 == pytest.approx(1.6)
     close = fr.point_size_m(1000, 3e5, 0.02, fov, hpx)  # would be a blob: clamped down
-    assert close * px_per_m / 0.02 == pytest.approx(6.0)
+    assert 2 * close * px_per_m / 0.02 == pytest.approx(6.0)
 
 
 def test_scale_box_ticks_are_round_mm_on_three_edges():

@@ -178,7 +178,8 @@ def test_workspace_view_legend_and_path(page, viewer):
         assert p.stat().st_size > 5000, p
         if p.suffix == ".svg":
             assert p.read_text().lstrip().startswith("<?xml")
-        _keep(f"viewer-projection-{p.stem.split('-')[1]}{p.suffix}", p)
+        if p.suffix == ".png":
+            _keep(f"viewer-projection-{p.stem.split('-')[1]}.png", p)
 
     # -- report screenshot: 1920x1080, legend in the lower-left corner, white / clear -----
     from PIL import Image
@@ -187,7 +188,7 @@ def test_workspace_view_legend_and_path(page, viewer):
     assert report.shape == (1080, 1920, 3)
     corner = report[-220:, :520]
     assert (np.abs(corner - 255).sum(-1) > 60).mean() > 0.05  # the colour bar and its text
-    _keep("viewer-report-1920x1080.png", report)
+    _keep("viewer-legend.png", report[-(18 + 188):-18, 18:18 + 450])  # as pasted, 1.5×
     _dropdown(page, "screenshot background", "transparent")
     n = len(viewer.state()["saved"])
     click_button(page, "Save screenshot (report)")

@@ -115,19 +115,21 @@ def project_points(points: np.ndarray, position: np.ndarray, wxyz: np.ndarray, f
 def point_size_m(n_points: int, volume_mm3: float, distance_m: float, fov: float,
                  image_height: int, scale: float = 1e-3, min_px: float = 1.6,
                  max_px: float = 6.0) -> float:
-    """World-space point size (m) for a cloud of ``n_points`` uniform points in ``volume_mm3``.
+    """viser ``point_size`` (scene units) for ``n_points`` uniform points in ``volume_mm3``.
 
-    The size starts at 0.8 × the mean point spacing ``(V/N)^(1/3)`` (neighbours just touch,
-    so the volume reads as filled and its surface colours stay distinct), and is then clamped
-    so that a point at ``distance_m`` from the camera covers between ``min_px`` and ``max_px``
-    pixels: from far away points don't vanish, from close up they don't merge into blobs.
+    viser draws a point ``2 · point_size`` scene units across (its shader scales by
+    ``height / tan(fov/2)``, where a true perspective size would use half that). The drawn
+    diameter starts at 0.8 × the mean point spacing ``(V/N)^(1/3)`` (neighbours just touch,
+    so the volume reads as filled and the colours stay distinct), and is then clamped so that
+    a point at ``distance_m`` from the camera is between ``min_px`` and ``max_px`` pixels
+    across: from far away points don't vanish, from close up they don't merge into blobs.
     """
     if n_points <= 0 or volume_mm3 <= 0:
-        return 2.0 * scale
+        return 1.0 * scale
     spacing_mm = (float(volume_mm3) / float(n_points)) ** (1.0 / 3.0)
-    size = 0.8 * spacing_mm * scale
+    diameter = 0.8 * spacing_mm * scale
     px_per_m = 0.5 * image_height / np.tan(0.5 * fov) / max(float(distance_m), 1e-6)
-    return float(np.clip(size, min_px / px_per_m, max_px / px_per_m))
+    return 0.5 * float(np.clip(diameter, min_px / px_per_m, max_px / px_per_m))
 
 
 def nice_ticks(lo: float, hi: float, target: int = 5) -> np.ndarray:
