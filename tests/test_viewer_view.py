@@ -115,6 +115,20 @@ def test_frame_points_fits_every_point_tightly():
     np.testing.assert_allclose(uv_look[0], [w / 2, h / 2], atol=1e-6)
 
 
+def test_occluders_cut_a_trench_in_front_of_the_path_only():
+    rng = np.random.default_rng(2)
+    cloud = rng.uniform(-0.05, 0.05, (20_000, 3))
+    path = np.column_stack([np.linspace(-0.03, 0.03, 200), np.zeros(200), np.zeros(200)])
+    camera, look = np.array([0.0, -0.4, 0.0]), np.zeros(3)
+    hide = fr.occluders(cloud, path, camera, look, radius=0.004)
+    assert 0 < hide.sum() < 0.1 * len(cloud)
+    assert (cloud[hide, 1] < 0.0).all()  # between the camera (y = -0.4) and the path (y = 0)
+    assert (np.abs(cloud[hide, 2]) < 0.005).all()  # near the path on screen
+    # a kept point in front of the path lies off its trench
+    kept_front = cloud[~hide & (cloud[:, 1] < -0.002) & (np.abs(cloud[:, 0]) < 0.025)]
+    assert (np.abs(kept_front[:, 2]) > 0.003).all()
+
+
 def test_point_size_follows_density_and_is_clamped_in_pixels():
     """viser draws 2 × point_size across; the drawn diameter is what gets chosen."""
     fov, hpx = np.radians(50.0), 720
@@ -124,7 +138,7 @@ def test_point_size_follows_density_and_is_clamped_in_pixels():
     far = fr.point_size_m(100_000, 3e5, 20.0, fov, hpx)  # would be sub-pixel: clamped up
     assert 2 * far * px_per_m / 20.0 == pytest.approx(1.6)
     close = fr.point_size_m(1000, 3e5, 0.02, fov, hpx)  # would be a blob: clamped down
-    assert 2 * close * px_per_m / 0.02 == pytest.approx(6.0)
+    assert 2 * close * px_per_m / 0.02 == pytest.approx(8.0)
 
 
 def test_scale_box_ticks_are_round_mm_on_three_edges():
@@ -183,3 +197,51 @@ def test_report_composite_keeps_size_background_and_legend():
     assert parse_resolution("1920×1080") == (1920, 1080) == parse_resolution("1920x1080")
     with pytest.raises(ValueError, match="1920x1080"):
         parse_resolution("big")
+
+
+# -- the panels in-process (real viser server on port 0, no browser) --------------------------
+def test_view_and_projection_panels_in_process(geom, tmp_path):
+    from hexview.cli import build_parser
+    from hexview.viewer import HexapodViewer
+
+    assert build_parser().parse_args(["view", "--view", "workspace"]).view == "workspace"
+    with pytest.raises(ValueError, match="initial_view"):
+        HexapodViewer(geom, port=0, initial_view="sideways")
+    app = HexapodViewer(geom, port=0, hdri=False, cloud_points=3000, out_dir=tmp_path,
+                        initial_view="workspace")
+    try:
+        assert app.wait_idle(60)
+        view, ws = app.panels["ViewPanel"], app.panels["WorkspacePanel"]
+        scene = app.server.scene
+        st = app.state_dict()["view"]
+        assert st["mode"] == "workspace" and st["machine"] == "outline"
+        assert "unit **mm**" in st["legend"] and st["scale_labels"] >= 12
+        assert scene.get_handle_by_name("/platform/plate").visible is False
+        assert not any(h.visible for h in app.scene.bodies + app.scene.rods)
+        assert scene.get_handle_by_name("/platform/outline").visible is True
+
+        traj = app.panels["TrajectoryPanel"]
+        traj.set_waypoints([[0, 0, 0, 0, 0, 0], [20, 15, 8, 0, 0, 0], [-20, 15, -8, 0, 0, 0]])
+        traj.request_plan()
+        assert app.wait_idle(60)
+        cut = app.state_dict()["view"]["cut_points"]
+        assert 0 < cut < len(ws.cloud.points)  # only the cloud behind the path
+        assert ws._pc.visible is False
+        assert len(view._wp_labels) == 3 and view._playhead is not None
+
+        view.toggle_workspace_view(None)  # back: solid machine, the full cloud
+        assert app.wait_idle(30)
+        st = app.state_dict()["view"]
+        assert st["mode"] == "machine" and st["machine"] == "solid" and st["cut_points"] == 0
+        assert scene.get_handle_by_name("/platform/plate").visible is True
+        assert ws._pc.visible is True
+
+        app.set_pose([5, -3, 4, 1, 0, 0])
+        assert app.wait_idle(60)
+        proj = app.panels["ProjectionsPanel"]
+        assert proj.projections.orientation == (1.0, 0.0, 0.0)
+        assert proj.projections.views["xy"].slice_at == 4.0
+        saved = proj.save(tmp_path / "figs")
+        assert sorted(p.suffix for p in saved) == [".png"] * 3 + [".svg"] * 3
+    finally:
+        app.stop()

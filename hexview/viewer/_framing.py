@@ -21,6 +21,7 @@ __all__ = [
     "frame_box",
     "frame_points",
     "nice_ticks",
+    "occluders",
     "point_size_m",
     "project_points",
 ]
@@ -112,9 +113,47 @@ def project_points(points: np.ndarray, position: np.ndarray, wxyz: np.ndarray, f
     return uv, depth
 
 
+def occluders(points: np.ndarray, path: np.ndarray, camera: np.ndarray, look_at: np.ndarray,
+              radius: float) -> np.ndarray:
+    """Which points hide part of a path from a camera: (N,) bool.
+
+    A point occludes when its ray from the camera passes within ``radius`` (scene units,
+    measured at the path's distance) of a path sample's ray and it is nearer to the camera than
+    that sample. Removing them cuts a trench along the path, towards the camera, and leaves the
+    rest of the cloud in place.
+
+    Parameters
+    ----------
+    points : (N, 3) array
+    path : (P, 3) array
+        Path samples, dense enough that neighbours are less than ``radius`` apart on screen.
+    camera, look_at : (3,) arrays
+    radius : float
+    """
+    from scipy.spatial import cKDTree
+
+    rot = camera_rotation(camera, look_at)
+    p = (np.asarray(points, float) - camera) @ rot
+    q = (np.asarray(path, float) - camera) @ rot
+    front = q[:, 2] > 1e-9
+    q = q[front]
+    if not len(q) or not len(p):
+        return np.zeros(len(p), bool)
+    zp = np.where(p[:, 2] > 1e-9, p[:, 2], np.nan)
+    uv_p = p[:, :2] / zp[:, None]
+    uv_q = q[:, :2] / q[:, 2:3]
+    ok = np.isfinite(uv_p).all(axis=1)
+    dist, idx = cKDTree(uv_q).query(np.where(ok[:, None], uv_p, 1e9),
+                                    distance_upper_bound=radius / float(np.median(q[:, 2])))
+    near = np.isfinite(dist) & ok
+    out = np.zeros(len(p), bool)
+    out[near] = p[near, 2] < q[idx[near], 2]
+    return out
+
+
 def point_size_m(n_points: int, volume_mm3: float, distance_m: float, fov: float,
                  image_height: int, scale: float = 1e-3, min_px: float = 1.6,
-                 max_px: float = 6.0) -> float:
+                 max_px: float = 8.0) -> float:
     """viser ``point_size`` (scene units) for ``n_points`` uniform points in ``volume_mm3``.
 
     viser draws a point ``2 · point_size`` scene units across (its shader scales by

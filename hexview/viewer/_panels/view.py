@@ -38,6 +38,8 @@ PATH_DARKEN = 0.55
 PATH_WIDTH_PX = 8.0
 #: Cut-away cloud colours: blended this far towards white so the path reads in front.
 DIM = 0.45
+#: Half-width of the trench cut through the cloud along the path, mm (at the path's depth).
+TRENCH_MM = 5.0
 #: A camera turn (deg) after which the cut-away cloud is recomputed for the new direction.
 RECUT_DEG = 15.0
 
@@ -97,8 +99,8 @@ class ViewPanel:
                 "distance")
             self.show_path = gui.add_checkbox("show path", True)
             self.path_front = gui.add_checkbox(
-                "path in front of cloud", True, hint="workspace view with a plan: only the "
-                "part of the cloud behind the path is drawn, dimmed")
+                "path in front of cloud", True, hint="workspace view with a plan: the points "
+                "that hide the path are cut away, the rest dimmed")
             self.resolution = gui.add_dropdown("screenshot size", RESOLUTIONS,
                                                initial_value="1920×1080")
             self.background = gui.add_dropdown("screenshot background",
@@ -377,13 +379,17 @@ class ViewPanel:
             if self._cut is not None:
                 self._cut.point_size = size_mm * sm.SCALE
 
+    def _camera(self) -> np.ndarray:
+        """Position (m) of the camera that last moved (or the initial camera)."""
+        if self._last_cam is not None:
+            return np.asarray(self._last_cam[0], float)
+        return np.asarray(self.app.server.initial_camera.position, float)
+
     def _view_dir(self) -> np.ndarray | None:
         box = self.workspace_box()
         if box is None:
             return None
-        pos = (self._last_cam[0] if self._last_cam is not None
-               else np.asarray(self.app.server.initial_camera.position, float))
-        d = pos - 0.5 * (box[0] + box[1])
+        d = self._camera() - 0.5 * (box[0] + box[1])
         return d / max(np.linalg.norm(d), 1e-12)
 
     def _path_xyz(self) -> np.ndarray | None:
@@ -393,8 +399,9 @@ class ViewPanel:
         return np.asarray(traj.path_points, float).reshape(-1, 3)
 
     def _draw_cut(self) -> None:
-        """Workspace view with a plan: draw only the cloud behind the path (as seen from the
-        camera), dimmed; otherwise the workspace panel's own cloud."""
+        """Workspace view with a plan: the cloud without the points that hide the path from
+        the camera (a trench along the path), dimmed; otherwise the workspace panel's own
+        cloud."""
         ws, path = self._ws, self._path_xyz()
         want = (ws is not None and ws.cloud is not None and self.mode == "workspace"
                 and bool(self.path_front.value) and path is not None)
@@ -407,12 +414,11 @@ class ViewPanel:
                     ws.set_cloud_hidden(False)
                 self.app.write_state()
                 return
-            d = self._view_dir()
             off = np.array([0.0, 0.0, self.app.geometry.home_z])
             pts = (np.asarray(ws.cloud.points) + off) * sm.SCALE
-            c = pts.mean(axis=0)
-            # depth towards the camera; the path's nearest-to-the-back point bounds the cut
-            keep = (pts - c) @ d < float(np.min((path - c) @ d))
+            box = self.workspace_box()
+            look = 0.5 * (box[0] + box[1])
+            keep = ~fr.occluders(pts, path, self._camera(), look, TRENCH_MM * sm.SCALE)
             lo, hi = ws.color_range or cm.value_range(ws.cloud.value_name, ws.cloud.values)
             cols = cm.cloud_colors(np.asarray(ws.cloud.values)[keep], lo, hi).astype(float)
             cols = np.rint(cols + DIM * (255.0 - cols)).astype(np.uint8)
@@ -420,7 +426,7 @@ class ViewPanel:
             self._cut = self.app.server.scene.add_point_cloud(
                 "/view/cloud_cut", points=pts[keep].astype(np.float32), colors=cols,
                 point_size=size, point_shape="circle", precision="float32")
-            self._cut_dir, self.cut_points = d, int(keep.sum())
+            self._cut_dir, self.cut_points = self._view_dir(), int(keep.sum())
             ws.set_cloud_hidden(True)
         self.app.write_state()
 
