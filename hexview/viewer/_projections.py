@@ -94,6 +94,8 @@ class Projections:
     step: float
     compute_ms: float
     empty: bool = False
+    grid_points: np.ndarray | None = field(default=None, repr=False)
+    """The exact map's grid points (mm) the outlines came from."""
 
 
 def _contours(u: np.ndarray, v: np.ndarray, z: np.ndarray, level: float) -> list[np.ndarray]:
@@ -144,6 +146,7 @@ def compute_projections(
     path_bad: np.ndarray | None = None,
     waypoints: np.ndarray | None = None,
     limits: dict[str, Any] | None = None,
+    grid_points: np.ndarray | None = None,
 ) -> Projections:
     """The XY, XZ and YZ views at ``pose``'s orientation (slices through its translation).
 
@@ -160,18 +163,22 @@ def compute_projections(
     waypoints : (W, 6) array, optional
     limits : dict axis → object with ``min`` / ``max``, optional
         Single-axis limits (e.g. :func:`hexview.limits.axis_limits`), drawn as ticks.
+    grid_points : (M, 3) array, optional
+        The exact map's grid points at this orientation and ``step`` from an earlier call
+        (:attr:`Projections.grid_points`): a pure translation changes only the slices.
     """
     from hexview.workspace import translational_workspace
 
     t0 = time.perf_counter()
     pose = np.asarray(pose, dtype=float).reshape(6)
     orient = tuple(float(a) for a in pose[3:])
-    wmap = translational_workspace(geom, orient, step, "exact", max_points=None,
-                                   error_bound=False, exact_extents=False)
-    pts = np.asarray(wmap.points, dtype=float).reshape(-1, 3)
+    if grid_points is None:
+        grid_points = translational_workspace(geom, orient, step, "exact", max_points=None,
+                                              error_bound=False, exact_extents=False).points
+    pts = np.asarray(grid_points, dtype=float).reshape(-1, 3)
     empty = len(pts) == 0
-    box = (np.array([[lo, hi] for lo, hi in (wmap.extent[a] for a in "xyz")])
-           if not empty else np.array([[pose[a] - step, pose[a] + step] for a in range(3)]))
+    box = (np.column_stack([pts.min(axis=0) - step, pts.max(axis=0) + step]) if not empty
+           else np.array([[pose[a] - step, pose[a] + step] for a in range(3)]))
     # the slice must cover the pose even when it is outside the workspace
     box = np.column_stack([np.minimum(box[:, 0], pose[:3]), np.maximum(box[:, 1], pose[:3])])
     views = {}
@@ -195,7 +202,8 @@ def compute_projections(
                                 float(pose[k]), pose[[i, j]].copy(), p2,
                                 None if path_bad is None else np.asarray(path_bad, bool),
                                 w2, lim, grid)
-    return Projections(views, orient, float(step), 1e3 * (time.perf_counter() - t0), empty)
+    return Projections(views, orient, float(step), 1e3 * (time.perf_counter() - t0), empty,
+                       pts)
 
 
 def outline_points(lines: list[np.ndarray], spacing: float) -> np.ndarray:

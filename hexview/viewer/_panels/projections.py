@@ -24,6 +24,9 @@ __all__ = ["ProjectionsPanel"]
 
 #: Path samples drawn in the 2D views (the trajectory has one per controller cycle).
 PATH_SAMPLES = 1500
+#: Shortest time between two regenerations, s: a playback at 30 poses/s then costs at most
+#: a third of a core for the 2D views.
+MIN_INTERVAL_S = 0.3
 
 
 class ProjectionsPanel:
@@ -38,6 +41,7 @@ class ProjectionsPanel:
         self.error: str | None = None
         # one persistent canvas per plane, used by the worker thread only
         self._canvases = {p: pj.ProjectionCanvas() for p in pj.PLANES}
+        self._grid: tuple[tuple, np.ndarray] | None = None  # (geometry, orientation) → points
         gui = app.server.gui
         with gui.add_folder("Projections"):
             self.live = gui.add_checkbox("XY / XZ / YZ views", True,
@@ -96,8 +100,13 @@ class ProjectionsPanel:
                 poses = vt.trajectory.poses
                 idx = path_indices(len(poses), PATH_SAMPLES)
                 path, bad = poses[idx], np.asarray(vt.report.violating)[idx]
-        return pj.compute_projections(snap.geometry, snap.pose, path=path, path_bad=bad,
-                                      waypoints=waypoints, limits=snap.limits)
+        key = (snap.geometry_version, tuple(float(v) for v in snap.pose[3:]))
+        grid = self._grid[1] if self._grid is not None and self._grid[0] == key else None
+        proj = pj.compute_projections(snap.geometry, snap.pose, path=path, path_bad=bad,
+                                      waypoints=waypoints, limits=snap.limits,
+                                      grid_points=grid)
+        self._grid = (key, proj.grid_points)
+        return proj
 
     def figures(self, proj: pj.Projections | None = None) -> dict[str, Any]:
         """One matplotlib Figure per view."""
@@ -120,6 +129,7 @@ class ProjectionsPanel:
         self.info.content = (f"exact map Δ = {proj.step:g} mm; computed in "
                              f"{proj.compute_ms:.0f} ms, drawn in {ms - proj.compute_ms:.0f} ms")
         self.app.write_state()
+        time.sleep(max(0.0, MIN_INTERVAL_S - 1e-3 * ms))
 
     # -- saving --------------------------------------------------------------------------------
     def save(self, folder: str | Path | None = None) -> list[Path]:
