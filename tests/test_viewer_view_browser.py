@@ -117,13 +117,18 @@ def test_workspace_view_legend_and_path(page, viewer):
     time.sleep(1.0)
     cloud_only = _shot(page, viewer)              # the cloud with no machine at all
 
+    # The cloud's pixels: where it changes the picture of the empty scene. A cloud pixel is
+    # unoccluded when the outlined machine leaves it as it is without any machine (a
+    # translucent plate in front changes it). Measured once by hand for the solid machine in
+    # the same camera: 13 % unchanged, so this fails without the outline style.
     silhouette = _mask(cloud_only, empty)
-    visible = _mask(full, no_cloud)
+    unchanged = ~_mask(full, cloud_only)
     coverage = silhouette.mean()
-    unoccluded = (silhouette & visible).sum() / max(silhouette.sum(), 1)
+    unoccluded = (silhouette & unchanged).sum() / max(silhouette.sum(), 1)
     print(f"cloud covers {coverage:.1%} of the canvas, {unoccluded:.1%} of it unoccluded")
     assert coverage >= 0.25, f"the cloud covers {coverage:.1%} of the canvas"
     assert unoccluded >= 0.30, f"only {unoccluded:.1%} of the cloud is not occluded"
+    assert _mask(full, no_cloud)[silhouette].mean() > 0.9  # and it shows in the full picture
     _dropdown(page, "machine", "outline")
     wait_until(lambda: viewer.state()["view"]["machine"] == "outline", 10, "outline")
 
