@@ -39,6 +39,7 @@ class ProjectionsPanel:
         self.regen_ms: list[float] = []
         """Wall time of the last regenerations (compute + draw), ms; last 50."""
         self.error: str | None = None
+        self._saves = 0
         # one persistent canvas per plane, used by the worker thread only
         self._canvases = {p: pj.ProjectionCanvas() for p in pj.PLANES}
         self._grid: tuple[tuple, np.ndarray] | None = None  # (geometry, orientation) → points
@@ -140,7 +141,8 @@ class ProjectionsPanel:
             folder = export.folder.value.strip() if export is not None else self.app.out_dir
         folder = Path(folder).expanduser()
         folder.mkdir(parents=True, exist_ok=True)
-        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self._saves += 1  # two saves in one second must not overwrite each other
+        stamp = f"{time.strftime('%Y%m%d-%H%M%S')}-{self._saves:03d}"
         out = []
         for name, fig in self.figures(self.compute()).items():
             for suffix in ("png", "svg"):

@@ -69,6 +69,7 @@ class ViewPanel:
         self.point_size_mm: float | None = None
         self.legend_text = ""
         self.cut_points = 0
+        self._reports = 0
         self._lock = threading.RLock()
         self._outlines: list[Any] = []
         self._legs: viser.LineSegmentsHandle | None = None
@@ -454,8 +455,9 @@ class ViewPanel:
         folder = Path(export.folder.value.strip() if export is not None
                       else self.app.out_dir).expanduser()
         folder.mkdir(parents=True, exist_ok=True)
-        path = (folder / f"hexview-report-{w}x{h}-{bg}-{time.strftime('%Y%m%d-%H%M%S')}"
-                         f".png").resolve()
+        self._reports += 1  # two in one second must not overwrite each other
+        path = (folder / f"hexview-report-{w}x{h}-{bg}-{time.strftime('%Y%m%d-%H%M%S')}-"
+                         f"{self._reports:03d}.png").resolve()
         Image.fromarray(img).save(path)
         self.app.saved.append(str(path))
         self.app.write_state()
