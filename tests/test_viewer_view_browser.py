@@ -24,7 +24,6 @@ from browser_support import (
     BrowserSession,
     ViewerProcess,
     click_button,
-    open_viewer_page,
     require_browser,
     set_number_box,
     wait_until,
@@ -45,8 +44,12 @@ def viewer(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(viewer):
-    with BrowserSession() as session:
-        yield open_viewer_page(session, viewer)
+    # a smaller canvas than the other browser tests: every picture here is a get_render of
+    # the whole canvas, and SwiftShader's time goes with the pixel count
+    with BrowserSession(viewport={"width": 960, "height": 540}) as session:
+        pg = session.open(viewer.url, wait_client=lambda: viewer.state().get("clients", 0))
+        wait_until(lambda: viewer.state()["workspace"]["points"], 60, "the first cloud")
+        yield pg
 
 
 def _shot(page, viewer, button: str = "Save screenshot (PNG)") -> np.ndarray:
@@ -54,7 +57,7 @@ def _shot(page, viewer, button: str = "Save screenshot (PNG)") -> np.ndarray:
     from PIL import Image
 
     n = len(viewer.state()["saved"])
-    page.mouse.move(5, 700)  # park the mouse off the scene (hover outlines)
+    page.mouse.move(5, 530)  # park the mouse off the scene (hover outlines)
     click_button(page, button)
     saved = wait_until(lambda: len(s := viewer.state()["saved"]) > n and s, 60, button)
     return np.asarray(Image.open(saved[-1]).convert("RGB")).astype(np.int16)
@@ -103,10 +106,10 @@ def test_workspace_view_legend_and_path(page, viewer):
     look = np.array(cam1["look_at"])
     assert np.linalg.norm(np.array(cam1["position"]) - look) < 0.8 * np.linalg.norm(
         np.array(cam0["position"]) - np.array(cam0["look_at"]))
-    time.sleep(1.0)
+    time.sleep(0.5)
     full = _shot(page, viewer)                    # cloud + outlined machine
     _checkbox(page, "show cloud", False)
-    wait_until(lambda: viewer.state()["workspace"]["points"], 10, "cloud state")
+    wait_until(lambda: not viewer.state()["view"]["cloud_shown"], 20, "the cloud hidden")
     time.sleep(0.5)
     no_cloud = _shot(page, viewer)                # outlined machine only
     _dropdown(page, "machine", "hidden")
@@ -114,7 +117,8 @@ def test_workspace_view_legend_and_path(page, viewer):
     time.sleep(0.5)
     empty = _shot(page, viewer)                   # frames, grid and scale box only
     _checkbox(page, "show cloud", True)
-    time.sleep(1.0)
+    wait_until(lambda: viewer.state()["view"]["cloud_shown"], 20, "the cloud shown")
+    time.sleep(0.5)
     cloud_only = _shot(page, viewer)              # the cloud with no machine at all
 
     # The cloud's pixels: where it changes the picture of the empty scene. A cloud pixel is
@@ -156,10 +160,11 @@ def test_workspace_view_legend_and_path(page, viewer):
     wait_until(lambda: (s := viewer.state())["trajectory"]["planned"]
                and not s["trajectory"]["planning"] and s["view"]["cut_points"] > 0, 40,
                "the plan and the cut-away cloud")
-    time.sleep(1.0)
+    time.sleep(0.5)
     with_path = _shot(page, viewer)
     _checkbox(page, "show path", False)
-    time.sleep(1.0)
+    wait_until(lambda: not viewer.state()["view"]["path_shown"], 20, "the path hidden")
+    time.sleep(0.5)
     without_path = _shot(page, viewer)
     path_px = int(_mask(with_path, without_path).sum())
     print(f"path pixels: {path_px}")
@@ -195,10 +200,11 @@ def test_workspace_view_legend_and_path(page, viewer):
     assert (np.abs(corner - 255).sum(-1) > 60).mean() > 0.05  # the colour bar and its text
     _keep("viewer-legend.png", report[-(18 + 188):-18, 18:18 + 450])  # as pasted, 1.5×
     _dropdown(page, "screenshot background", "transparent")
+    _dropdown(page, "screenshot size", "1280×720")
     n = len(viewer.state()["saved"])
     click_button(page, "Save screenshot (report)")
     saved = wait_until(lambda: len(s := viewer.state()["saved"]) > n and s, 60, "report")
     clear = np.asarray(Image.open(saved[-1]))
-    assert clear.shape == (1080, 1920, 4)
+    assert clear.shape == (720, 1280, 4)
     assert (clear[..., 3] == 0).mean() > 0.2  # background left transparent
-    assert (clear[-200:-25, 25:460, 3] == 255).all()  # the legend (1.5 × 300×125 px) is opaque
+    assert (clear[-130:-15, 15:305, 3] == 255).all()  # the legend (300×125 px) is opaque

@@ -70,6 +70,7 @@ class ViewPanel:
         self.legend_text = ""
         self.cut_points = 0
         self._reports = 0
+        self._path_shown = True
         self._lock = threading.RLock()
         self._outlines: list[Any] = []
         self._legs: viser.LineSegmentsHandle | None = None
@@ -147,7 +148,10 @@ class ViewPanel:
             cam = client.camera
             cams.append({"client": int(cid), "position": [float(v) for v in cam.position],
                          "look_at": [float(v) for v in cam.look_at]})
+        pc = getattr(self._ws, "_pc", None)
         return {"mode": self.mode, "machine": self.machine_style,
+                "cloud_shown": bool(pc is not None and pc.visible) or self._cut is not None,
+                "path_shown": self._path_shown,
                 "point_size_mm": self.point_size_mm, "legend": self.legend_text,
                 "scale_labels": len(self._scale) - 1 if self._scale else 0,
                 "cut_points": self.cut_points, "cameras": cams}
@@ -525,4 +529,5 @@ class ViewPanel:
                       *self._wp_labels]:
                 if h is not None:
                     h.visible = on
+            self._path_shown = on
         self.app.write_state()
