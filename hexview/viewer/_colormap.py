@@ -28,9 +28,8 @@ def _cmap():
 
 
 def value_range(value_name: str, values: np.ndarray) -> tuple[float, float]:
-    """Colour range of a cloud: from 0 (the boundary for a margin, no tilt for a tilt) to the
-    largest finite value, so equal colours mean equal values across orientations' clouds
-    only through the legend (the top follows the cloud)."""
+    """Colour range of a cloud: from 0 (the boundary for a margin, no tilt for a tilt) to its
+    largest finite value. The top follows the cloud, so compare clouds through the legend."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     hi = float(v.max()) if v.size else 1.0

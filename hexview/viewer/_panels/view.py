@@ -4,8 +4,8 @@ numbers, playback point, cut-away cloud).
 
 Scene nodes (all under ``/view``, plus ``/base/outline`` and ``/platform/outline`` so the
 outlines ride on the machine's own frames): ``/view/legs``, ``/view/scale/box``,
-``/view/scale/labels/<i>``, ``/view/cloud_cut``, ``/view/path_bad``, ``/view/waypoints/<n>``,
-``/view/playhead``.
+``/view/scale/labels/<i>``, ``/view/cloud_cut``, ``/view/path``, ``/view/path_bad``,
+``/view/waypoints/<n>``, ``/view/playhead``.
 """
 
 from __future__ import annotations
