@@ -7,8 +7,10 @@ from hexview.viewer._panels.controller import ControllerPanel
 from hexview.viewer._panels.export import ExportPanel
 from hexview.viewer._panels.geometry import GeometryPanel
 from hexview.viewer._panels.pose import PosePanel
+from hexview.viewer._panels.projections import ProjectionsPanel
 from hexview.viewer._panels.readout import ReadoutPanel
 from hexview.viewer._panels.trajectory import TrajectoryPanel
+from hexview.viewer._panels.view import ViewPanel
 from hexview.viewer._panels.workspace import WorkspacePanel
 
 __all__ = [
@@ -17,11 +19,13 @@ __all__ = [
     "ExportPanel",
     "GeometryPanel",
     "PosePanel",
+    "ProjectionsPanel",
     "ReadoutPanel",
     "TrajectoryPanel",
+    "ViewPanel",
     "WorkspacePanel",
 ]
 
 #: Panels a default viewer builds, top to bottom.
 DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, ExportPanel,
-                  TrajectoryPanel, ControllerPanel)
+                  TrajectoryPanel, ControllerPanel, ViewPanel, ProjectionsPanel)
