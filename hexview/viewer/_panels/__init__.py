@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from hexview.viewer._panels.controller import ControllerPanel
+from hexview.viewer._panels.design import DesignPanel
 from hexview.viewer._panels.export import ExportPanel
 from hexview.viewer._panels.geometry import GeometryPanel
 from hexview.viewer._panels.pose import PosePanel
@@ -14,6 +15,7 @@ from hexview.viewer._panels.workspace import WorkspacePanel
 __all__ = [
     "DEFAULT_PANELS",
     "ControllerPanel",
+    "DesignPanel",
     "ExportPanel",
     "GeometryPanel",
     "PosePanel",
@@ -23,5 +25,5 @@ __all__ = [
 ]
 
 #: Panels a default viewer builds, top to bottom.
-DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, ExportPanel,
-                  TrajectoryPanel, ControllerPanel)
+DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, DesignPanel,
+                  ExportPanel, TrajectoryPanel, ControllerPanel)

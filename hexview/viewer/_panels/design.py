@@ -1,0 +1,371 @@
+"""Design panel: shape the hexapod live (classic 6-6 parameters or a 12 × 3 joint table), see
+its limits, volume and condition-number range follow, undo/redo, save, and compare with a
+pinned geometry (:mod:`hexview.viewer._panels.design_compare`).
+
+Edits never block the GUI thread: a slider or box only stores the newest request and wakes a
+:class:`~hexview.viewer._worker.LatestWorker`, which builds, validates and applies the newest
+one (so a drag is coalesced like pose changes). A request that makes home infeasible or
+singular is reported in words and the last valid geometry stays drawn. The metrics (volume,
+condition numbers, compare) run in a second worker, so they never delay the scene.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+
+from hexview.design import (
+    PARAMETER_NAMES,
+    ClassicParams,
+    History,
+    design_toml,
+    geometry_from_params,
+    params_from_geometry,
+)
+from hexview.geometry import Geometry, GeometryError, validate
+from hexview.limits import AXES
+from hexview.viewer._panels.design_compare import CompareView, summary_markdown
+from hexview.viewer._state import Snapshot
+from hexview.viewer._worker import LatestWorker
+
+if TYPE_CHECKING:
+    from hexview.viewer._app import HexapodViewer
+
+__all__ = ["DesignPanel", "SLIDER_SPECS"]
+
+#: Slider label, (min, max, step) per parameter: wide enough for catalogue hexapods; values
+#: outside a loaded geometry's fit widen the range.
+SLIDER_SPECS: dict[str, tuple[str, float, float, float]] = {
+    "base_radius": ("base radius (mm)", 20.0, 300.0, 0.1),
+    "platform_radius": ("platform radius (mm)", 20.0, 300.0, 0.1),
+    "base_pair_angle": ("base pair angle (°)", 0.0, 110.0, 0.1),
+    "platform_pair_angle": ("platform pair angle (°)", 0.0, 110.0, 0.1),
+    "home_z": ("home height (mm)", 40.0, 800.0, 0.1),
+    "stroke": ("stroke ±(mm)", 0.5, 150.0, 0.1),
+    "max_inclination": ("inclination limit (°)", 1.0, 89.0, 0.1),
+}
+#: Consecutive edits of the same control closer than this (s) are one undo step (a drag).
+MERGE_WINDOW_S = 1.0
+JOINT_LABELS = tuple(f"B{i}" for i in range(1, 7)) + tuple(f"P{i}" for i in range(1, 7))
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One state of the design history: the geometry, how it was made, its parameters (None
+    when it is not a classic layout) and the control that made it."""
+
+    geometry: Geometry
+    how: str
+    params: ClassicParams | None
+
+
+class DesignPanel:
+    """The Design folder (see the module docstring). State for tests and scripts is in
+    :meth:`state_dict` (``"design"`` in the viewer's state file)."""
+
+    def __init__(self, app: HexapodViewer) -> None:
+        self.app = app
+        self.error: str | None = None
+        self.saved: str | None = None
+        self.applied_at: float | None = None
+        self.applied_count = 0
+        self.requests = 0
+        self._lock = threading.Lock()
+        self._pending: tuple[str, Any, str, str | None] | None = None
+        self._expect: Geometry | None = None  # the geometry we are applying (skip its echo)
+        self._last_edit: tuple[str | None, float] = (None, 0.0)
+        geom = app.geometry
+        self.fit = params_from_geometry(geom)
+        self.history: History[Entry] = History(
+            Entry(geom, self._loaded_how(geom), None), limit=50,
+            same=lambda a, b: a.geometry is b.geometry)
+
+        gui = app.server.gui
+        with gui.add_folder("Design"):
+            self.origin = gui.add_markdown(self._origin_text(geom))
+            self.sliders: dict[str, viser.GuiSliderHandle[float]] = {}
+            p = self.fit.params
+            for key, unit in PARAMETER_NAMES:
+                label, lo, hi, step = SLIDER_SPECS[key]
+                v = float(getattr(p, key))
+                sl = gui.add_slider(label, min=min(lo, v), max=max(hi, v), step=step,
+                                    initial_value=v, hint=f"build_classic_6_6 {key}, {unit}")
+                sl.on_update(self._make_param_cb(key))
+                self.sliders[key] = sl
+            self.status = gui.add_markdown("")
+            self.metrics_md = gui.add_markdown("…")
+            with gui.add_folder("joints (mm)", expand_by_default=False):
+                gui.add_markdown("base joints B1–B6 (base frame), platform joints P1–P6 "
+                                 "(platform frame); editing one makes a non-parametric geometry")
+                self.joints = []
+                for i, label in enumerate(JOINT_LABELS):
+                    h = gui.add_vector3(label, tuple(self._joint(geom, i)), step=0.01)
+                    h.on_update(self._make_joint_cb(i))
+                    self.joints.append(h)
+            self.undo_btn = gui.add_button("Undo", disabled=True)
+            self.redo_btn = gui.add_button("Redo", disabled=True)
+            self.save_path = gui.add_text(
+                "save as", str(app.out_dir / "design.toml"),
+                hint="TOML path on the server machine (DESIGN.md §2); the name is its stem")
+            self.save_btn = gui.add_button("Save geometry")
+            self.compare = CompareView(app, self)
+        self.undo_btn.on_click(lambda e: self._step(self.history.undo, e))
+        self.redo_btn.on_click(lambda e: self._step(self.history.redo, e))
+        self.save_btn.on_click(self._on_save)
+        app.on_geometry(self._on_geometry)
+        app.on_pose_set(self._on_pose_set)
+        app.add_state_field("design", self.state_dict)
+        self._apply_worker = LatestWorker(self._apply, name="hexview-design",
+                                          on_error=self._on_worker_error)
+        self._metrics_worker = LatestWorker(self._metrics, name="hexview-design-metrics",
+                                            on_error=self._on_worker_error)
+        self._metrics_key: tuple | None = None
+        self.summary = None
+        self.metrics_ms: float | None = None
+        self._metrics_worker.request()
+
+    # -- plumbing ------------------------------------------------------------------------------
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        ok = self._apply_worker.wait_idle(timeout)
+        return self._metrics_worker.wait_idle(max(deadline - time.monotonic(), 0.0)) and ok
+
+    def stop(self) -> None:
+        self._apply_worker.stop()
+        self._metrics_worker.stop()
+
+    def _on_worker_error(self, exc: BaseException) -> None:
+        self.error = f"{type(exc).__name__}: {exc}"
+        self.status.content = f"**error:** {self.error}"
+
+    @staticmethod
+    def _joint(geom: Geometry, i: int) -> np.ndarray:
+        return (geom.base_joints if i < 6 else geom.platform_joints)[i % 6]
+
+    @staticmethod
+    def _loaded_how(geom: Geometry) -> str:
+        return f"loaded from {geom.source}"
+
+    def _origin_text(self, geom: Geometry) -> str:
+        fit = self.fit
+        if fit.exact:
+            return (f"**{geom.name}**: a classic 6-6 layout (pattern rotation "
+                    f"{fit.params.pattern_rotation:.1f}°); the sliders are its parameters.")
+        return (f"**{geom.name}** (`{geom.source}`) is not exactly parametric. Nearest "
+                f"classic 6-6 fit: residual RMS {fit.rms_mm:.4f} mm, max {fit.max_mm:.4f} mm "
+                f"over the 12 joints (pattern rotation {fit.params.pattern_rotation:.1f}°). "
+                "The sliders show the fit; moving one replaces the geometry with it.")
+
+    # -- edits (GUI threads): store the newest, wake the worker --------------------------------
+    def _make_param_cb(self, key: str):
+        def cb(event: viser.GuiEvent) -> None:
+            if event.client_id is not None:  # not the echo of our own programmatic sync
+                self.request_params(self.params_from_sliders(), control=key)
+        return cb
+
+    def _make_joint_cb(self, index: int):
+        def cb(event: viser.GuiEvent) -> None:
+            if event.client_id is not None:
+                self.request_joint(index, self.joints[index].value)
+        return cb
+
+    def params_from_sliders(self) -> ClassicParams:
+        values = {k: float(sl.value) for k, sl in self.sliders.items()}
+        return self.fit.params.replace(**values)
+
+    def _request(self, item: tuple[str, Any, str, str | None]) -> None:
+        with self._lock:
+            self._pending = item
+            self.requests += 1
+        self._apply_worker.request()
+
+    def request_params(self, params: ClassicParams, control: str | None = None) -> None:
+        """Ask for the classic layout ``params`` (applied asynchronously; see :meth:`wait_idle`)."""
+        self._request(("params", params, params.call_text(), control))
+
+    def request_joint(self, index: int, xyz: Any) -> None:
+        """Move joint ``index`` (0–5 base B1–B6, 6–11 platform P1–P6) to ``xyz`` (mm)."""
+        g = self.app.geometry
+        base, plat = np.array(g.base_joints), np.array(g.platform_joints)
+        (base if index < 6 else plat)[index % 6] = np.asarray(xyz, dtype=float)
+        geom = g.replace(base_joints=base, platform_joints=plat, source="design panel")
+        how = (f"joint {JOINT_LABELS[index]} set to "
+               f"({', '.join(f'{v:g}' for v in np.asarray(xyz, float))}) mm by hand, "
+               f"starting from {self.history.current.how.splitlines()[0]}")
+        self._request(("geometry", geom, how, f"joint{index}"))
+
+    def _step(self, move, event: viser.GuiEvent | None) -> None:
+        entry = move()
+        if entry is not None:
+            self._request(("history", entry, entry.how, None))
+
+    # -- the apply worker ----------------------------------------------------------------------
+    def _build(self, kind: str, payload: Any) -> tuple[Geometry, ClassicParams | None]:
+        if kind == "params":
+            name = Path(str(self.save_path.value)).stem or "design"
+            return geometry_from_params(payload, name=name).replace(source="design panel"), payload
+        if kind == "history":
+            return payload.geometry, payload.params
+        validate(payload)
+        return payload, None
+
+    def _apply(self) -> None:
+        with self._lock:
+            item, self._pending = self._pending, None
+        if item is None:
+            return
+        kind, payload, how, control = item
+        try:
+            geom, params = self._build(kind, payload)
+            self._expect = geom
+            self.app.set_geometry(geom)
+        except GeometryError as exc:
+            self._expect = None
+            self.error = str(exc)
+            last = self.app.geometry.name
+            self.status.content = (f"**Not applied:** {self._plain(str(exc))} "
+                                   f"Still showing the last valid geometry (**{last}**).")
+            self.app.write_state()
+            return
+        self.error = None
+        if kind != "history":
+            now = time.monotonic()
+            merge = control is not None and self._last_edit[0] == control and \
+                now - self._last_edit[1] < MERGE_WINDOW_S
+            entry = Entry(geom, how, params)
+            if merge and self.history.can_undo:
+                self.history.undo()  # replace the drag's previous step: one undo for a drag
+            self.history.push(entry)
+            self._last_edit = (control, now)
+        else:
+            self._last_edit = (None, 0.0)
+        self.fit = params_from_geometry(geom)
+        self._sync(geom, sliders=kind != "params", joints=True)
+        self.origin.content = self._origin_text(geom)
+        self.status.content = f"applied: {how.splitlines()[0]}"
+        self._buttons()
+        self.applied_at = time.time()
+        self.applied_count += 1
+        self.app.write_state()
+
+    @staticmethod
+    def _plain(msg: str) -> str:
+        # "build_classic_6_6: home pose is infeasible: …" → the part after the source
+        for src in ("design panel: ", "build_classic_6_6: "):
+            if msg.startswith(src):
+                return msg[len(src):]
+        return msg
+
+    def _buttons(self) -> None:
+        self.undo_btn.disabled = not self.history.can_undo
+        self.redo_btn.disabled = not self.history.can_redo
+
+    def _sync(self, geom: Geometry, sliders: bool, joints: bool) -> None:
+        """Show ``geom`` in the controls (programmatic sets: the callbacks ignore them)."""
+        if sliders:
+            for key, sl in self.sliders.items():
+                v = float(getattr(self.fit.params, key))
+                sl.min, sl.max = min(sl.min, v), max(sl.max, v)
+                sl.value = v
+        if joints:
+            for i, h in enumerate(self.joints):
+                h.value = tuple(float(v) for v in self._joint(geom, i))
+
+    def _on_geometry(self, snap: Snapshot) -> None:
+        self._metrics_worker.request()
+        if snap.geometry is self._expect:
+            return
+        # changed elsewhere (Geometry panel: load, stroke, inclination): a new history entry
+        geom = snap.geometry
+        self.fit = params_from_geometry(geom)
+        self.history.push(Entry(geom, self._loaded_how(geom), None))
+        self._last_edit = (None, 0.0)
+        self._sync(geom, sliders=True, joints=True)
+        self.origin.content = self._origin_text(geom)
+        self._buttons()
+
+    def _on_pose_set(self, pose: np.ndarray, _source: object) -> None:
+        key = self._metrics_key
+        if key is None or tuple(float(v) for v in pose[3:]) != key[1]:
+            self._metrics_worker.request()
+
+    # -- the metrics worker --------------------------------------------------------------------
+    def _metrics(self) -> None:
+        from hexview.compare import summarize
+
+        snap = self.app.state.snapshot()
+        orient = tuple(float(v) for v in snap.pose[3:])
+        key = (snap.geometry_version, orient)
+        if key != self._metrics_key:
+            t0 = time.perf_counter()
+            try:
+                self.summary = summarize(snap.geometry, orient)
+            except ValueError:  # the orientation is infeasible at home: no workspace
+                self.summary = None
+            self.metrics_ms = 1e3 * (time.perf_counter() - t0)
+            self._metrics_key = key
+            self.metrics_md.content = summary_markdown(snap.geometry, snap.limits,
+                                                       self.summary, orient)
+        self.compare.update(snap)
+        self.app.write_state()
+
+    def request_metrics(self) -> None:
+        self._metrics_worker.request()
+
+    # -- save ----------------------------------------------------------------------------------
+    def save(self, path: str | Path | None = None) -> Path:
+        """Write the current geometry as TOML with a comment saying how it was made."""
+        path = Path(path if path is not None else str(self.save_path.value)).expanduser()
+        geom = self.app.geometry
+        entry = self.history.current
+        how = ["made in the hexview viewer's Design panel:", entry.how]
+        if entry.params is None:
+            fit = params_from_geometry(geom)
+            how.append(f"nearest classic 6-6 fit: {fit.params.call_text()}, residual RMS "
+                       f"{fit.rms_mm:.4f} mm, max {fit.max_mm:.4f} mm")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(design_toml(geom.replace(name=path.stem), "\n".join(how)))
+        self.saved = str(path)
+        self.app.saved.append(str(path))
+        return path
+
+    def _on_save(self, event: viser.GuiEvent) -> None:
+        try:
+            path = self.save()
+        except OSError as exc:
+            self.status.content = f"**error:** cannot save: {exc}"
+            return
+        self.status.content = f"saved `{path}`"
+        self.app.write_state()
+
+    # -- state ---------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        geom = self.app.geometry
+        s = self.summary
+        entry = self.history.current
+        return {
+            "sliders": {k: float(sl.value) for k, sl in self.sliders.items()},
+            "geometry": geom.name,
+            "params": None if entry.params is None else entry.params.as_dict(),
+            "how": entry.how,
+            "fit": {"params": self.fit.params.as_dict(), "rms_mm": self.fit.rms_mm,
+                    "max_mm": self.fit.max_mm},
+            "error": self.error,
+            "requests": self.requests,
+            "applied_count": self.applied_count,
+            "applied_at": self.applied_at,
+            "history": {"edits": self.history.edits, "can_undo": self.history.can_undo,
+                        "can_redo": self.history.can_redo},
+            "saved": self.saved,
+            "metrics": None if s is None else {
+                "limits": {a: {"min": s.limits[a].min, "max": s.limits[a].max} for a in AXES},
+                "volume_mm3": s.volume_mm3, "condition_min": s.condition_min,
+                "condition_max": s.condition_max, "ms": self.metrics_ms},
+            "compare": self.compare.state_dict(),
+        }
