@@ -118,6 +118,7 @@ class DesignPanel:
         self.undo_btn.on_click(lambda e: self._step(self.history.undo, e))
         self.redo_btn.on_click(lambda e: self._step(self.history.redo, e))
         self.save_btn.on_click(self._on_save)
+        self.save_path.on_update(lambda _e: app.write_state())
         app.on_geometry(self._on_geometry)
         app.on_pose_set(self._on_pose_set)
         app.add_state_field("design", self.state_dict)
@@ -352,6 +353,7 @@ class DesignPanel:
         return {
             "sliders": {k: float(sl.value) for k, sl in self.sliders.items()},
             "geometry": geom.name,
+            "geometry_version": self.app.state.snapshot().geometry_version,
             "params": None if entry.params is None else entry.params.as_dict(),
             "how": entry.how,
             "fit": {"params": self.fit.params.as_dict(), "rms_mm": self.fit.rms_mm,
@@ -363,9 +365,11 @@ class DesignPanel:
             "history": {"edits": self.history.edits, "can_undo": self.history.can_undo,
                         "can_redo": self.history.can_redo},
             "saved": self.saved,
+            "save_as": str(self.save_path.value),
             "metrics": None if s is None else {
                 "limits": {a: {"min": s.limits[a].min, "max": s.limits[a].max} for a in AXES},
                 "volume_mm3": s.volume_mm3, "condition_min": s.condition_min,
-                "condition_max": s.condition_max, "ms": self.metrics_ms},
+                "condition_max": s.condition_max, "ms": self.metrics_ms,
+                "geometry_version": None if self._metrics_key is None else self._metrics_key[0]},
             "compare": self.compare.state_dict(),
         }
