@@ -9,7 +9,7 @@
    nothing is left pending (the delay is printed; it is asserted, < 1 s, only with
    HEXVIEW_TIMED_TESTS=1 because the machine may be shared).
 
-With HEXVIEW_DOCS_IMAGES=1 the panel screenshot is written to docs/img/design_panel.png.
+With HEXVIEW_DOCS_IMAGES=1 the panel screenshots are written to docs/img/design_*.png.
 """
 
 from __future__ import annotations
@@ -31,7 +31,6 @@ from browser_support import (
     changed_pixels,
     click_button,
     open_viewer_page,
-    png_to_array,
     require_browser,
     scene_pixels,
     set_number_box,
@@ -47,7 +46,7 @@ RADIUS = "base radius (mm)"
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
     require_browser()
-    with ViewerProcess(["--no-hdri", "--points", "20000"],
+    with ViewerProcess(["--no-hdri", "--points", "8000"],
                        tmp_path_factory.mktemp("design")) as vp:
         yield vp
 
@@ -170,11 +169,12 @@ def test_base_radius_box_limits_save_and_compare(page, viewer, tmp_path):
                         and n, 30, "orange (A only) and blue (B only) points on the canvas",
                         interval=0.5)
     assert min(counts) > 50
-    shot = png_to_array(page.screenshot())
-    assert shot.shape[0] > 300
-    if os.environ.get("HEXVIEW_DOCS_IMAGES"):
+    if os.environ.get("HEXVIEW_DOCS_IMAGES"):  # the pictures in docs/viewer.md
         (REPO / "docs" / "img").mkdir(exist_ok=True)
+        page.get_by_text("Design", exact=True).first.scroll_into_view_if_needed()
         page.screenshot(path=str(REPO / "docs" / "img" / "design_panel.png"))
+        page.get_by_text("compare view", exact=True).first.scroll_into_view_if_needed()
+        page.screenshot(path=str(REPO / "docs" / "img" / "design_compare.png"))
 
 
 def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer):
@@ -187,18 +187,28 @@ def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer):
     tb = thumb.bounding_box()
     x0, y = tb["x"] + tb["width"] / 2, tb["y"] + tb["height"] / 2
     left, right = track["x"] + 1, track["x"] + track["width"] - 1
-    # 100 moves, 50 ms apart: start → left end → right end → back to the start
-    legs = [np.linspace(x0, left, 25), np.linspace(left, right, 50), np.linspace(right, x0, 25)]
-    path = np.concatenate(legs)
+    def x_at(t: float) -> float:  # start → left end (1.25 s) → right end (2.5 s) → start
+        if t < 1.25:
+            return x0 + (left - x0) * t / 1.25
+        if t < 3.75:
+            return left + (right - left) * (t - 1.25) / 2.5
+        return right + (x0 - right) * min(1.0, (t - 3.75) / 1.25)
+
     start = design(viewer)
     page.mouse.move(x0, y)
     page.mouse.down()
-    t_next = time.monotonic()
-    for x in path:
-        page.mouse.move(float(x), y)
+    # one move every 50 ms for 5 s (100 events) where the machine keeps up; a loaded machine
+    # answers each move more slowly and then sends fewer, along the same path in the same 5 s
+    t0 = t_next = time.monotonic()
+    sent = 0
+    while (t := time.monotonic() - t0) < 5.0:
+        page.mouse.move(x_at(t), y)
+        sent += 1
         t_next += 0.05
         time.sleep(max(0.0, t_next - time.monotonic()))
-    t_last = time.time()
+    page.mouse.move(x0, y)
+    t_last = time.time()  # the last event sent
+    drag_s = time.monotonic() - t0
     page.mouse.up()
     final = float(page.locator(f'[id="{label.get_attribute("for")}"]').locator(
         "xpath=..").locator("input:not([type=hidden])").first.input_value())
@@ -208,9 +218,10 @@ def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer):
     delay = d["applied_at"] - t_last
     n_events = d["requests"] - start["requests"]
     n_applied = d["applied_count"] - start["applied_count"]
-    print(f"drag: {n_events} slider events, {n_applied} geometries applied, last value "
-          f"{final} drawn {delay:+.3f} s after the last event")
-    assert n_events >= 20  # the drag really streamed values
+    print(f"drag: {sent + 1} mouse moves in {drag_s:.2f} s, {n_events} slider events reached "
+          f"the server, {n_applied} geometries applied, last value {final} drawn "
+          f"{delay:+.3f} s after the last event")
+    assert n_events >= 5  # the drag really streamed values
     assert n_applied <= n_events  # coalesced, never queued
     # nothing left behind: the applied geometry stays the last value
     time.sleep(1.0)

@@ -42,13 +42,13 @@ __all__ = ["DesignPanel", "SLIDER_SPECS"]
 #: Slider label, (min, max, step) per parameter: wide enough for catalogue hexapods; values
 #: outside a loaded geometry's fit widen the range.
 SLIDER_SPECS: dict[str, tuple[str, float, float, float]] = {
-    "base_radius": ("base radius (mm)", 20.0, 300.0, 0.1),
-    "platform_radius": ("platform radius (mm)", 20.0, 300.0, 0.1),
-    "base_pair_angle": ("base pair angle (°)", 0.0, 110.0, 0.1),
-    "platform_pair_angle": ("platform pair angle (°)", 0.0, 110.0, 0.1),
-    "home_z": ("home height (mm)", 40.0, 800.0, 0.1),
-    "stroke": ("stroke ±(mm)", 0.5, 150.0, 0.1),
-    "max_inclination": ("inclination limit (°)", 1.0, 89.0, 0.1),
+    "base_radius": ("base radius (mm)", 20.0, 300.0, 0.01),
+    "platform_radius": ("platform radius (mm)", 20.0, 300.0, 0.01),
+    "base_pair_angle": ("base pair angle (°)", 0.0, 110.0, 0.01),
+    "platform_pair_angle": ("platform pair angle (°)", 0.0, 110.0, 0.01),
+    "home_z": ("home height (mm)", 40.0, 800.0, 0.01),
+    "stroke": ("stroke ±(mm)", 0.5, 150.0, 0.01),
+    "max_inclination": ("inclination limit (°)", 1.0, 89.0, 0.01),
 }
 #: Consecutive edits of the same control closer than this (s) are one undo step (a drag).
 MERGE_WINDOW_S = 1.0
@@ -81,6 +81,8 @@ class DesignPanel:
         self._expect: Geometry | None = None  # the geometry we are applying (skip its echo)
         self._last_edit: tuple[str | None, float] = (None, 0.0)
         geom = app.geometry
+        self._base_name = geom.name  # edits are named "<base>-design"
+        self._joints_dirty = False
         self.fit = params_from_geometry(geom)
         self.history: History[Entry] = History(
             Entry(geom, self._loaded_how(geom), None), limit=50,
@@ -93,7 +95,7 @@ class DesignPanel:
             p = self.fit.params
             for key, unit in PARAMETER_NAMES:
                 label, lo, hi, step = SLIDER_SPECS[key]
-                v = float(getattr(p, key))
+                v = round(float(getattr(p, key)), 2)
                 sl = gui.add_slider(label, min=min(lo, v), max=max(hi, v), step=step,
                                     initial_value=v, hint=f"build_classic_6_6 {key}, {unit}")
                 sl.on_update(self._make_param_cb(key))
@@ -209,8 +211,8 @@ class DesignPanel:
     # -- the apply worker ----------------------------------------------------------------------
     def _build(self, kind: str, payload: Any) -> tuple[Geometry, ClassicParams | None]:
         if kind == "params":
-            name = Path(str(self.save_path.value)).stem or "design"
-            return geometry_from_params(payload, name=name).replace(source="design panel"), payload
+            geom = geometry_from_params(payload, name=f"{self._base_name}-design")
+            return geom.replace(source="design panel"), payload
         if kind == "history":
             return payload.geometry, payload.params
         validate(payload)
@@ -247,8 +249,10 @@ class DesignPanel:
         else:
             self._last_edit = (None, 0.0)
         self.fit = params_from_geometry(geom)
-        self._sync(geom, sliders=kind != "params", joints=True)
-        self.origin.content = self._origin_text(geom)
+        # sliders follow undo/redo and joint edits; the joint table and the fit text follow in
+        # the metrics worker (coalesced further: a drag does not re-render them 20 times a s)
+        self._sync(geom, sliders=kind != "params", joints=False)
+        self._joints_dirty = True
         self.status.content = f"applied: {how.splitlines()[0]}"
         self._buttons()
         self.applied_at = time.time()
@@ -271,7 +275,7 @@ class DesignPanel:
         """Show ``geom`` in the controls (programmatic sets: the callbacks ignore them)."""
         if sliders:
             for key, sl in self.sliders.items():
-                v = float(getattr(self.fit.params, key))
+                v = round(float(getattr(self.fit.params, key)), 2)  # the number box's width
                 sl.min, sl.max = min(sl.min, v), max(sl.max, v)
                 sl.value = v
         if joints:
@@ -284,6 +288,7 @@ class DesignPanel:
             return
         # changed elsewhere (Geometry panel: load, stroke, inclination): a new history entry
         geom = snap.geometry
+        self._base_name = geom.name
         self.fit = params_from_geometry(geom)
         self.history.push(Entry(geom, self._loaded_how(geom), None))
         self._last_edit = (None, 0.0)
@@ -301,6 +306,10 @@ class DesignPanel:
         from hexview.compare import summarize
 
         snap = self.app.state.snapshot()
+        if self._joints_dirty:
+            self._joints_dirty = False
+            self._sync(snap.geometry, sliders=False, joints=True)
+            self.origin.content = self._origin_text(snap.geometry)
         orient = tuple(float(v) for v in snap.pose[3:])
         key = (snap.geometry_version, orient)
         if key != self._metrics_key:
