@@ -61,12 +61,8 @@ class ClassicParams:
 
     def call_text(self) -> str:
         """``build_classic_6_6(base_radius=…, …)`` with the values, for comments and logs."""
-        args = ", ".join(f"{k}={_g(v)}" for k, v in self.as_dict().items())
+        args = ", ".join(f"{k}={v:.10g}" for k, v in self.as_dict().items())
         return f"build_classic_6_6({args})"
-
-
-def _g(v: float) -> str:
-    return f"{v:.6g}"
 
 
 def geometry_from_params(params: ClassicParams, name: str = "design") -> Geometry:
