@@ -157,12 +157,13 @@ class DesignPanel:
 
     def _origin_text(self, geom: Geometry) -> str:
         fit = self.fit
+        residual = (f"nearest classic 6-6 fit: residual RMS {fit.rms_mm:.4f} mm, max "
+                    f"{fit.max_mm:.4f} mm over the 12 joints (pattern rotation "
+                    f"{fit.params.pattern_rotation:.1f}°)")
         if fit.exact:
-            return (f"**{geom.name}**: a classic 6-6 layout (pattern rotation "
-                    f"{fit.params.pattern_rotation:.1f}°); the sliders are its parameters.")
-        return (f"**{geom.name}** (`{geom.source}`) is not exactly parametric. Nearest "
-                f"classic 6-6 fit: residual RMS {fit.rms_mm:.4f} mm, max {fit.max_mm:.4f} mm "
-                f"over the 12 joints (pattern rotation {fit.params.pattern_rotation:.1f}°). "
+            return (f"**{geom.name}** is a classic 6-6 layout to within 0.01 mm ({residual}); "
+                    "the sliders are its parameters.")
+        return (f"**{geom.name}** (`{geom.source}`) is not a classic 6-6 layout; {residual}. "
                 "The sliders show the fit; moving one replaces the geometry with it.")
 
     # -- edits (GUI threads): store the newest, wake the worker --------------------------------
