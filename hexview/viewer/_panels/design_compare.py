@@ -54,7 +54,8 @@ def summary_markdown(geom: Geometry, limits: dict[str, AxisLimit], summary: Summ
 
 
 def _table(sa: Summary, sb: Summary, diff: Difference) -> str:
-    lines = [f"| | A: {sa.name} | B: {sb.name} | B − A |", "|:--|--:|--:|--:|"]
+    lines = [f"A = **{sa.name}** (pinned), B = **{sb.name}** (current)", "",
+             "| | A | B | B − A |", "|:--|--:|--:|--:|"]
     lines += [f"| {q} | {a} | {b} | {d} |" for q, a, b, d in table_rows(sa, sb)]
     lines += ["", f"same base frame: A only **{diff.a_only_mm3 / 1e3:.1f} cm³** "
               f"({COLOR_WORDS['A']}), B only **{diff.b_only_mm3 / 1e3:.1f} cm³** "
