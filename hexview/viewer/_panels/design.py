@@ -233,7 +233,7 @@ class DesignPanel:
             self._expect = None
             self.error = str(exc)
             last = self.app.geometry.name
-            self.status.content = (f"**Not applied:** {self._plain(str(exc))} "
+            self.status.content = (f"**Not applied:** {self._plain(str(exc)).rstrip('.')}. "
                                    f"Still showing the last valid geometry (**{last}**).")
             self.app.write_state()
             return
