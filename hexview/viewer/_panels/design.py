@@ -77,6 +77,7 @@ class DesignPanel:
         self.applied_count = 0
         self.requests = 0
         self._lock = threading.Lock()
+        self._hist_lock = threading.RLock()  # GUI threads (undo/redo) and the apply worker
         self._pending: tuple[str, Any, str, str | None] | None = None
         self._expect: Geometry | None = None  # the geometry we are applying (skip its echo)
         self._last_edit: tuple[str | None, float] = (None, 0.0)
@@ -205,7 +206,8 @@ class DesignPanel:
         self._request(("geometry", geom, how, f"joint{index}"))
 
     def _step(self, move, event: viser.GuiEvent | None) -> None:
-        entry = move()
+        with self._hist_lock:
+            entry = move()
         if entry is not None:
             self._request(("history", entry, entry.how, None))
 
@@ -238,17 +240,17 @@ class DesignPanel:
             self.app.write_state()
             return
         self.error = None
-        if kind != "history":
-            now = time.monotonic()
-            merge = control is not None and self._last_edit[0] == control and \
-                now - self._last_edit[1] < MERGE_WINDOW_S
-            entry = Entry(geom, how, params)
-            if merge and self.history.can_undo:
-                self.history.undo()  # replace the drag's previous step: one undo for a drag
-            self.history.push(entry)
-            self._last_edit = (control, now)
-        else:
-            self._last_edit = (None, 0.0)
+        with self._hist_lock:
+            if kind != "history":
+                now = time.monotonic()
+                merge = control is not None and self._last_edit[0] == control and \
+                    now - self._last_edit[1] < MERGE_WINDOW_S
+                if merge and self.history.can_undo:
+                    self.history.undo()  # replace the drag's previous step: one undo per drag
+                self.history.push(Entry(geom, how, params))
+                self._last_edit = (control, now)
+            else:
+                self._last_edit = (None, 0.0)
         self.fit = params_from_geometry(geom)
         # sliders follow undo/redo and joint edits; the joint table and the fit text follow in
         # the metrics worker (coalesced further: a drag does not re-render them 20 times a s)
@@ -291,8 +293,9 @@ class DesignPanel:
         geom = snap.geometry
         self._base_name = geom.name
         self.fit = params_from_geometry(geom)
-        self.history.push(Entry(geom, self._loaded_how(geom), None))
-        self._last_edit = (None, 0.0)
+        with self._hist_lock:
+            self.history.push(Entry(geom, self._loaded_how(geom), None))
+            self._last_edit = (None, 0.0)
         self._sync(geom, sliders=True, joints=True)
         self.origin.content = self._origin_text(geom)
         self._buttons()
