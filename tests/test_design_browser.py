@@ -112,6 +112,17 @@ def hue_pixels(img: np.ndarray) -> tuple[int, int]:
     return int(((r > g + 40) & (g > b + 40)).sum()), int(((b > r + 80) & (b > g + 40)).sum())
 
 
+def doc_image(page, name: str) -> None:
+    """A page screenshot as a 256-colour PNG in docs/img (half the bytes, same look)."""
+    import io
+
+    from PIL import Image
+
+    img = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
+    img.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
+        REPO / "docs" / "img" / name, optimize=True)
+
+
 def test_base_radius_box_limits_save_and_compare(page, viewer, tmp_path):
     from hexview.geometry import load_geometry
     from hexview.workspace import translational_workspace
@@ -178,9 +189,9 @@ def test_base_radius_box_limits_save_and_compare(page, viewer, tmp_path):
         page.mouse.wheel(0, -600)  # zoom in on the clouds
         time.sleep(3.0)
         page.get_by_text("Design", exact=True).first.scroll_into_view_if_needed()
-        page.screenshot(path=str(REPO / "docs" / "img" / "design_panel.png"))
+        doc_image(page, "design_panel.png")
         page.get_by_text("compare view", exact=True).first.scroll_into_view_if_needed()
-        page.screenshot(path=str(REPO / "docs" / "img" / "design_compare.png"))
+        doc_image(page, "design_compare.png")
 
 
 def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer):

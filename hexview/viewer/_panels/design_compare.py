@@ -53,8 +53,8 @@ def summary_markdown(geom: Geometry, limits: dict[str, AxisLimit], summary: Summ
     return "\n".join(lines)
 
 
-def _table(sa: Summary, sb: Summary, diff: Difference) -> str:
-    lines = [f"A = **{sa.name}** (pinned), B = **{sb.name}** (current)", "",
+def _table(sa: Summary, sb: Summary, diff: Difference, mode: str) -> str:
+    lines = [f"A = **{sa.name}** (pinned), B = **{sb.name}** (current); scene: **{mode}**", "",
              "| | A | B | B − A |", "|:--|--:|--:|--:|"]
     lines += [f"| {q} | {a} | {b} | {d} |" for q, a, b, d in table_rows(sa, sb)]
     lines += ["", f"same base frame: A only **{diff.a_only_mm3 / 1e3:.1f} cm³** "
@@ -128,7 +128,7 @@ class CompareView:
             self._key_diff = key
         sb = self.panel.summary
         if sb is not None and self.summary_a is not None:
-            self.table.content = _table(self.summary_a, sb, self.diff)
+            self.table.content = _table(self.summary_a, sb, self.diff, self.mode)
         self._draw((*key, self.mode), (a, b, orient))
 
     def _draw(self, key: tuple | None, what: tuple) -> None:
