@@ -1,0 +1,24 @@
+"""Jogging: a moving target in, checked jerk-limited setpoints out.
+
+- :func:`clamp_target` — a target outside the workspace becomes the last feasible pose on the
+  segment from the current pose (with a :class:`JogMargin`), naming the leg and constraint;
+- :func:`conditional_ranges` — the feasible interval of each axis given the other five;
+- :class:`Jogger` — ruckig's online generator with the planner's limits; every committed
+  trajectory is checked to rest (workspace, leg speed, travel box) before it is used;
+- :class:`JogLoop` — drives a controller adapter from a :class:`Jogger` at the cycle rate,
+  re-checking each setpoint with the adapter's checker, with a watchdog and smooth stops.
+
+Units: mm, degrees, seconds.
+"""
+
+from hexview.jog.clamp import ClampResult, JogMargin, clamp_target, conditional_ranges
+from hexview.jog.generator import Jogger, TrajectoryCheck
+
+__all__ = [
+    "ClampResult",
+    "JogMargin",
+    "Jogger",
+    "TrajectoryCheck",
+    "clamp_target",
+    "conditional_ranges",
+]
