@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
 import hexview as hv
 from hexview.controllers.simulated import SimulatedController
-from hexview.jog import Jogger, JogMargin, clamp_target, conditional_ranges
+from hexview.jog import Jogger, JogLoop, JogMargin, clamp_target, conditional_ranges
 from hexview.kinematics import leg_lengths
 from hexview.trajectory import MotionLimits
 
@@ -184,3 +186,23 @@ def test_conditional_ranges_match_a_brute_force_scan():
             assert cr[axis].min == pytest.approx(vals[lo], abs=h)
             assert cr[axis].max == pytest.approx(vals[hi], abs=h)
     assert conditional_ranges(GEOM, [80, 0, 0, 0, 0, 0]) is None
+
+
+def test_jog_loop_drives_the_simulator_and_stops():
+    ctl = SimulatedController(GEOM)
+    ctl.connect()
+    with JogLoop(ctl, rate_hz=100.0) as loop:
+        loop.set_target([2.0, 0, 0, 0, 0, 0])
+        deadline = time.monotonic() + 20
+        while abs(loop.measured[0] - 2.0) > 0.01 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert abs(loop.measured[0] - 2.0) <= 0.01
+        res = loop.set_target([70.0, 0, 0, 0, 0, 0])
+        assert res.clamped and res.leg == 6
+        time.sleep(0.3)
+        assert loop.jogger.velocity[0] > 0
+        fault = loop.estop("test e-stop")
+        time.sleep(0.1)
+        assert not loop.running
+    assert fault.kind.value == "estop" and ctl.fault is fault
+    assert loop.refused == 0 and loop.sent > 10

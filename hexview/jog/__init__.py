@@ -13,12 +13,15 @@ Units: mm, degrees, seconds.
 
 from hexview.jog.clamp import ClampResult, JogMargin, clamp_target, conditional_ranges
 from hexview.jog.generator import Jogger, TrajectoryCheck
+from hexview.jog.loop import JogLoop, measured_pose
 
 __all__ = [
     "ClampResult",
     "JogMargin",
+    "JogLoop",
     "Jogger",
     "TrajectoryCheck",
     "clamp_target",
     "conditional_ranges",
+    "measured_pose",
 ]
