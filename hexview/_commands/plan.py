@@ -18,9 +18,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="jerk-limited trajectory through waypoints, sampled and validated",
         description="Plan a jerk-limited trajectory through the waypoints of a CSV (columns "
         "x,y,z,rx,ry,rz, optional pass_through), sample it at the controller rate and "
-        "validate every sample (stroke, inclination, leg velocity and acceleration). The "
-        "trajectory is written as a recording CSV whether or not it is feasible. Exit code 0 "
-        "when feasible, 1 when not, 2 for bad input.",
+        "validate every sample (stroke, inclination, leg velocity and acceleration). Segments "
+        "that would drive a leg past its velocity, acceleration or jerk limit are slowed down "
+        "(time-scaled) until they don't, and the slowdown per segment is reported; --strict "
+        "plans with the axis limits only and refuses instead. The trajectory is written as a "
+        "recording CSV whether or not it is feasible. Exit code 0 when feasible, 1 when not, "
+        "2 for bad input.",
     )
     p.add_argument("waypoints", type=Path, metavar="WAYPOINTS.csv")
     add_geometry_options(p)
@@ -43,6 +46,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="leg velocity limit checked, mm/s (default 10)")
     p.add_argument("--leg-acceleration", type=float, default=500.0, metavar="MM_S2",
                    help="leg acceleration limit checked, mm/s² (default 500)")
+    p.add_argument("--leg-jerk", type=float, default=5000.0,  # = trajectory.DEFAULT_LEG_JERK
+                   metavar="MM_S3",
+                   help="leg jerk limit for the time scaling, mm/s³ (default 5000)")
+    p.add_argument("--strict", action="store_true",
+                   help="no time scaling: plan with the axis limits and fail (exit 1) when a "
+                   "leg limit is exceeded")
     p.add_argument("--out", type=Path, metavar="TRAJ.csv",
                    help="trajectory recording CSV (default: WAYPOINTS.traj.csv beside the input)")
     p.add_argument("--json", type=Path, metavar="REPORT.json",
@@ -64,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         certify,
         load_waypoints_csv,
         plan,
+        plan_within_leg_limits,
         save_trajectory_csv,
     )
 
@@ -86,9 +96,18 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if args.pass_through:
         through[:] = True
+    if not (np.isfinite(args.leg_jerk) and args.leg_jerk > 0):
+        raise UserError(f"--leg-jerk must be a positive number, got {args.leg_jerk:g}")
+    opts = dict(rate_hz=args.rate, pass_through=through, dwell_s=args.dwell,
+                source=str(args.waypoints))
+    scaled = None
     try:
-        traj = plan(waypoints, limits, rate_hz=args.rate, pass_through=through,
-                    dwell_s=args.dwell, source=str(args.waypoints))
+        if args.strict:
+            traj = plan(waypoints, limits, **opts)
+        else:
+            scaled = plan_within_leg_limits(geom, waypoints, limits, vlimits, args.leg_jerk,
+                                            **opts)
+            traj = scaled.trajectory
     except ValueError as exc:
         raise UserError(f"{args.waypoints}: {exc}") from None
     vt = certify(geom, traj, vlimits)
@@ -99,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
     report.update({"waypoints": str(args.waypoints), "n_waypoints": int(len(waypoints)),
                    "trajectory": str(out), "rate_hz": traj.rate_hz,
                    "waypoint_times": [float(x) for x in traj.waypoint_times],
-                   "geometry": geom.name, "motion_limits": limits.to_json()})
+                   "geometry": geom.name, "motion_limits": limits.to_json(),
+                   "time_scaling": None if scaled is None else scaled.to_json()})
     if args.json is not None:
         text = json.dumps(report, indent=2) + "\n"
         if str(args.json) == "-":
@@ -108,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
             args.json.write_text(text)
     if args.json is None or str(args.json) != "-":
         print(f"{args.waypoints}: {len(waypoints)} waypoints → {out}")
+        if scaled is not None:
+            print(scaled.summary())
         print(rep.summary())
         for iv in rep.intervals[:10]:
             print(f"  violating {iv.t_start:.4f}–{iv.t_end:.4f} s: legs "

@@ -122,10 +122,11 @@ def chain_segments(
 
     Each segment starts at its waypoint exactly, with the velocity and acceleration of the
     previous segment's ``at_time(duration)`` end state, and ends at the next waypoint with the
-    requested velocity and zero acceleration. Durations are integer multiples of ``1/rate_hz``,
-    so every waypoint falls on a sample. With ``dwell_samples`` > 0 the platform holds still
-    that many cycles after arriving at every stop waypoint (for move-and-settle measurements);
-    the waypoint's sample is its arrival.
+    requested velocity and zero acceleration. ``vmax``, ``amax`` and ``jmax`` are ``(6,)`` or,
+    for limits per segment (time scaling), ``(M - 1, 6)``. Durations are integer multiples of
+    ``1/rate_hz``, so every waypoint falls on a sample. With ``dwell_samples`` > 0 the
+    platform holds still that many cycles after arriving at every stop waypoint (for
+    move-and-settle measurements); the waypoint's sample is its arrival.
     """
     from ruckig import (
         DurationDiscretization,
@@ -140,12 +141,11 @@ def chain_segments(
     dt = 1.0 / rate_hz
     otg = Ruckig(DOF, dt)
     inp = InputParameter(DOF)
-    inp.max_velocity = [float(v) for v in vmax]
-    inp.max_acceleration = [float(v) for v in amax]
-    inp.max_jerk = [float(v) for v in jmax]
+    m = waypoints.shape[0]
+    seg_v, seg_a, seg_j = (np.broadcast_to(np.asarray(x, float), (max(m - 1, 1), DOF))
+                           for x in (vmax, amax, jmax))
     inp.synchronization = Synchronization.Phase
     inp.duration_discretization = DurationDiscretization.Discrete
-    m = waypoints.shape[0]
     pieces: list[list[list[float]]] = [[[] for _ in range(5)] for _ in range(DOF)]
     samples = np.zeros(m, dtype=np.int64)
     durations = np.zeros(max(m - 1, 0))
@@ -159,6 +159,9 @@ def chain_segments(
         if np.array_equal(a, b) and not cur_v.any() and not velocities[k + 1].any():
             samples[k + 1] = n0  # zero-length segment: both waypoints on the same sample
             continue
+        inp.max_velocity = seg_v[k].tolist()
+        inp.max_acceleration = seg_a[k].tolist()
+        inp.max_jerk = seg_j[k].tolist()
         inp.current_position = a.tolist()
         inp.current_velocity = cur_v.tolist()
         inp.current_acceleration = cur_a.tolist()

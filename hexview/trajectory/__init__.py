@@ -40,6 +40,12 @@ from hexview.trajectory.csv_io import (
     save_waypoints_csv,
 )
 from hexview.trajectory.planning import plan, trajectory_from_samples
+from hexview.trajectory.timescale import (
+    DEFAULT_LEG_JERK,
+    ScaledPlan,
+    SegmentScaling,
+    plan_within_leg_limits,
+)
 from hexview.trajectory.types import (
     AXES,
     DEFAULT_ACCELERATION,
@@ -67,12 +73,15 @@ __all__ = [
     "AXES",
     "DEFAULT_ACCELERATION",
     "DEFAULT_JERK",
+    "DEFAULT_LEG_JERK",
     "DEFAULT_LEG_ACCELERATION",
     "DEFAULT_LEG_VELOCITY",
     "DEFAULT_RATE_HZ",
     "DEFAULT_VELOCITY",
     "InfeasibleTrajectoryError",
     "MotionLimits",
+    "ScaledPlan",
+    "SegmentScaling",
     "Trajectory",
     "VALIDATION_CONSTRAINTS",
     "ValidatedTrajectory",
@@ -86,6 +95,7 @@ __all__ = [
     "load_trajectory_csv",
     "load_waypoints_csv",
     "plan",
+    "plan_within_leg_limits",
     "save_trajectory_csv",
     "save_waypoints_csv",
     "trajectory_from_samples",

@@ -31,6 +31,7 @@ def plan(
     pass_through: bool | Any = False,
     pass_fraction: float = 0.5,
     dwell_s: float = 0.0,
+    segment_scales: Any = None,
     source: str = "<plan>",
 ) -> Trajectory:
     """Plan a jerk-limited trajectory through waypoints and sample it at the controller rate.
@@ -55,6 +56,11 @@ def plan(
     dwell_s : float, s
         Hold still this long after arriving at every stop waypoint (rounded to whole cycles),
         e.g. to measure settling as in the paper's Table 3. Default 0: leave at once.
+    segment_scales : (M - 1,) array in (0, 1], optional
+        Time scale per segment: segment k is planned with velocity ``s_k·v``, acceleration
+        ``s_k²·a`` and jerk ``s_k³·j`` (a segment from rest to rest then takes ``1/s_k`` times
+        as long along the same path); a pass-through waypoint's speed is scaled by the
+        smaller scale of its two segments. See :func:`hexview.trajectory.plan_within_leg_limits`.
     source : str
 
     Returns
@@ -82,6 +88,15 @@ def plan(
     vmax, amax, jmax = (np.array(x) for x in (limits.velocity, limits.acceleration,
                                               limits.jerk))
     wv = pass_through_velocities(w, through, vmax, amax, jmax, pass_fraction)
+    if segment_scales is not None:
+        sc = np.asarray(segment_scales, dtype=float).reshape(-1)
+        if sc.shape != (max(m - 1, 0),) or not np.all((sc > 0) & (sc <= 1)):
+            raise ValueError(f"segment_scales must be {m - 1} numbers in (0, 1], got {sc!r}")
+        if m > 1:
+            at_wp = np.minimum(np.r_[sc[:1], sc], np.r_[sc, sc[-1:]])
+            wv = wv * at_wp[:, None]
+            vmax, amax, jmax = (vmax * sc[:, None], amax * sc[:, None] ** 2,
+                                jmax * sc[:, None] ** 3)
     chain = chain_segments(w, wv, vmax, amax, jmax, rate_hz,
                            dwell_samples=int(round(dwell_s * rate_hz)))
     n = int(chain.end_sample) + 1
