@@ -59,7 +59,8 @@ class JogLoop:
     feedback_every : int
         Read feedback every this many cycles.
     watchdog_timeout : float or None, s
-        Default ``max(0.25, 10 / rate_hz)``.
+        Default ``max(1.0, 10 / rate_hz)``: trips when the loop itself stalls that long (on a
+        loaded machine a GUI thread can hold the interpreter for a few hundred ms).
     on_cycle : callable, optional
         ``on_cycle(loop)`` after each cycle (from the loop thread; keep it short).
 
@@ -93,7 +94,7 @@ class JogLoop:
         self.rate_hz = float(rate_hz)
         self.realtime = realtime
         self.feedback_every = max(1, int(feedback_every))
-        self.watchdog_timeout = (max(0.25, 10.0 / self.rate_hz) if watchdog_timeout is None
+        self.watchdog_timeout = (max(1.0, 10.0 / self.rate_hz) if watchdog_timeout is None
                                  else float(watchdog_timeout))
         self.on_cycle = on_cycle
         self._jogger_options = dict(jogger_options or {})
@@ -104,6 +105,7 @@ class JogLoop:
         self.measured: np.ndarray | None = None
         self.fault: Fault | None = None
         self.first_sent_at: float | None = None
+        self.late_cycles = 0
         self._target_changed_at: float | None = None
         self._lock = threading.Lock()
         self._done = threading.Event()
@@ -229,7 +231,12 @@ class JogLoop:
                     self.on_cycle(self)
                 if self.realtime:
                     delay = self._t0 + k / self.rate_hz - time.monotonic()
-                    if delay > 0 and self._done.wait(delay):
+                    if delay < -1.0 / self.rate_hz:
+                        # late by more than a cycle: re-anchor instead of catching up, so the
+                        # machine never runs faster than the setpoints' own clock
+                        self._t0 -= delay
+                        self.late_cycles += 1
+                    elif delay > 0 and self._done.wait(delay):
                         break
         except ControllerFault as exc:
             self.fault = exc.fault

@@ -6,6 +6,7 @@ from __future__ import annotations
 from hexview.viewer._panels.controller import ControllerPanel
 from hexview.viewer._panels.export import ExportPanel
 from hexview.viewer._panels.geometry import GeometryPanel
+from hexview.viewer._panels.jog import JogPanel
 from hexview.viewer._panels.pose import PosePanel
 from hexview.viewer._panels.readout import ReadoutPanel
 from hexview.viewer._panels.trajectory import TrajectoryPanel
@@ -16,6 +17,7 @@ __all__ = [
     "ControllerPanel",
     "ExportPanel",
     "GeometryPanel",
+    "JogPanel",
     "PosePanel",
     "ReadoutPanel",
     "TrajectoryPanel",
@@ -24,4 +26,4 @@ __all__ = [
 
 #: Panels a default viewer builds, top to bottom.
 DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, ExportPanel,
-                  TrajectoryPanel, ControllerPanel)
+                  TrajectoryPanel, ControllerPanel, JogPanel)

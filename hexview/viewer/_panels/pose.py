@@ -40,6 +40,8 @@ class PosePanel:
         snap = app.state.snapshot()
         step = float(DEFAULT_STEP)
         self.sliders: dict[str, viser.GuiSliderHandle[float]] = {}
+        self.last_client_id: int | None = None
+        """The browser client of the latest slider change (None: set from Python)."""
         with gui.add_folder("Pose"):
             for i, (axis, unit) in enumerate(zip(AXES, AXIS_UNITS, strict=True)):
                 lim = snap.limits[axis]
@@ -64,6 +66,7 @@ class PosePanel:
         def cb(_event: viser.GuiEvent) -> None:
             # Echoes of our own programmatic sets land here too; they are no-ops because the
             # state already holds that value.
+            self.last_client_id = _event.client_id
             self.app.set_axis(index, float(slider.value), source=self)
 
         return cb
