@@ -101,7 +101,7 @@ def test_braking_at_the_boundary_is_feasible(speed):
     p = np.vstack([p, _run(j)])
     margins = hv.evaluate_constraints(GEOM, p).margins
     assert margins.min() >= 0.0
-    xmax = conditional_ranges(GEOM, p[-1])["x"].max
+    xmax = conditional_ranges(GEOM, p[-1])[0, 1]
     assert xmax - 0.1 < p[-1, 0] <= xmax
     assert _third_difference_ok(p, j.dt, np.asarray(limits.jerk))
     legs = leg_lengths(GEOM, p)
@@ -169,7 +169,7 @@ def test_conditional_ranges_match_a_brute_force_scan():
         pose = rng.uniform(-0.5, 0.5, 6) * scale
         cr = conditional_ranges(GEOM, pose)
         assert cr is not None
-        for i, axis in enumerate(hv.limits.AXES):
+        for i in range(6):
             h = 0.002
             vals = pose[i] + np.arange(-150.0, 150.0, h)
             poses = np.repeat(pose[None], vals.size, 0)
@@ -183,8 +183,8 @@ def test_conditional_ranges_match_a_brute_force_scan():
             hi = k0
             while hi < vals.size - 1 and ok[hi + 1]:
                 hi += 1
-            assert cr[axis].min == pytest.approx(vals[lo], abs=h)
-            assert cr[axis].max == pytest.approx(vals[hi], abs=h)
+            assert cr[i, 0] == pytest.approx(vals[lo], abs=h)
+            assert cr[i, 1] == pytest.approx(vals[hi], abs=h)
     assert conditional_ranges(GEOM, [80, 0, 0, 0, 0, 0]) is None
 
 
@@ -206,3 +206,16 @@ def test_jog_loop_drives_the_simulator_and_stops():
         assert not loop.running
     assert fault.kind.value == "estop" and ctl.fault is fault
     assert loop.refused == 0 and loop.sent > 10
+
+
+def test_cli_jog_steps_and_clamps(monkeypatch, capsys):
+    import io
+
+    from hexview.cli import main
+
+    monkeypatch.setattr("sys.stdin", io.StringIO("x++\nx=70\nwhere\nquit\n"))
+    assert main(["jog", "--controller", "sim://", "--rate", "200", "--step", "0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "commanded 1.0000, 0.0000" in out
+    assert "clamped: stopped at the boundary: leg 6 base_inclination" in out
+    assert "0 refused" in out

@@ -6,6 +6,7 @@ refused setpoints, fault), the controller panel's state and the conditional rang
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -45,6 +46,15 @@ def _jog(viewer):
     return viewer.state()["jog"]
 
 
+def _wait(viewer, pred, timeout: float, what: str):
+    """wait_until, but a timeout reports the jog and controller state."""
+    try:
+        return wait_until(pred, timeout, what)
+    except AssertionError as exc:
+        st = viewer.state()
+        raise AssertionError(f"{exc}\njog: {st['jog']}\ncontroller: {st['controller']}") from None
+
+
 def _switch_jog(page, on: bool) -> None:
     box = page.get_by_label("jog the machine")
     box.scroll_into_view_if_needed()
@@ -59,7 +69,7 @@ def _connect(page, viewer) -> None:
 def test_jog_follows_then_stops_at_the_boundary(page, viewer):
     _connect(page, viewer)
     _switch_jog(page, True)
-    wait_until(lambda: _jog(viewer)["jogging"], 15, "jog on")
+    wait_until(lambda: _jog(viewer)["jogging"], 30, "jog on")
     set_number_box(page, "x", 10)
     # 10 mm at 5.25 mm/s: ~2 s of motion plus settling
     st = wait_until(lambda: (j := _jog(viewer))["measured"] and abs(j["measured"][0] - 10) < 0.01
@@ -68,7 +78,7 @@ def test_jog_follows_then_stops_at_the_boundary(page, viewer):
     assert abs(st["measured"][0] - 10.0) < 0.01
 
     set_number_box(page, "x", 70)
-    st = wait_until(lambda: (j := _jog(viewer))["clamp"] and j["clamp"]["clamped"] and j, 10,
+    st = wait_until(lambda: (j := _jog(viewer))["clamp"] and j["clamp"]["clamped"] and j, 30,
                     "the clamp")
     assert st["clamp"]["leg"] == 6 and st["clamp"]["constraint"] == "base_inclination"
     st = wait_until(lambda: not (j := _jog(viewer))["moving"] and j["commanded"][0] > 58 and j,
@@ -86,34 +96,37 @@ def test_jog_follows_then_stops_at_the_boundary(page, viewer):
 def test_estop_mid_jog_latches_a_fault(page, viewer):
     assert _jog(viewer)["jogging"] and viewer.state()["controller"]["fault"] is None
     set_number_box(page, "x", 0)
-    wait_until(lambda: (j := _jog(viewer))["moving"] and j["commanded"][0] < 57, 15,
+    _wait(viewer, lambda: (j := _jog(viewer))["moving"] and j["commanded"][0] < 57, 30,
                "the jog back to start moving")
-    click_button(page, "E-STOP")
-    st = wait_until(lambda: (c := viewer.state()["controller"])["fault"] and c, 10, "a fault")
+    # force: skip Playwright's wait for a still layout (the jog readouts update at 20 Hz)
+    page.get_by_role("button", name=re.compile("^E-STOP$")).first.click(force=True)
+    st = wait_until(lambda: (c := viewer.state()["controller"])["fault"] and c, 30, "a fault")
     assert st["fault"]["kind"] == "estop"
-    jog = wait_until(lambda: not (j := _jog(viewer))["jogging"] and j, 10, "the jog to end")
+    jog = wait_until(lambda: not (j := _jog(viewer))["jogging"] and j, 30, "the jog to end")
     assert jog["ended"].startswith("fault: estop")
     assert jog["commanded"][0] > 0.5  # stopped mid-way (58.8 → 0 takes ~11 s)
     click_button(page, "Reset")
-    wait_until(lambda: viewer.state()["controller"]["fault"] is None, 10, "reset")
+    wait_until(lambda: viewer.state()["controller"]["fault"] is None, 30, "reset")
 
 
 def test_closing_the_holding_tab_stops_the_jog(session, page, viewer):
-    other = open_viewer_page(session, viewer)
+    # a second tab; no wait for its first rendered frame (screenshots are slow on SwiftShader)
+    other = session.open(viewer.url, wait_client=lambda: viewer.state()["clients"] >= 2)
     _switch_jog(other, True)
-    st = wait_until(lambda: (j := _jog(viewer))["jogging"] and j, 15, "jog on in the 2nd tab")
+    st = wait_until(lambda: (j := _jog(viewer))["jogging"] and j, 30, "jog on in the 2nd tab")
     holder = st["holder"]
     assert holder is not None
-    # the first tab is read-only now
+    # the first tab is read-only now (the session starts at the measured pose after the reset)
+    y0 = st["target"][1]
     set_number_box(page, "y", 3)
-    wait_until(lambda: _jog(viewer)["refused_clients"] >= 1, 10, "the 1st tab refused")
-    assert _jog(viewer)["target"][1] == pytest.approx(0.0, abs=1e-9)
-    x0 = _jog(viewer)["commanded"][0]
-    set_number_box(other, "x", x0 - 20)
-    wait_until(lambda: (j := _jog(viewer))["moving"] and j["commanded"][0] < x0 - 1, 15,
-               "the jog to move")
+    wait_until(lambda: _jog(viewer)["refused_clients"] >= 1, 30, "the 1st tab refused")
+    assert _jog(viewer)["target"][1] == y0
+    x0 = _jog(viewer)["commanded"][0]  # > 0.5 after the e-stop above
+    set_number_box(other, "x", -50)  # ≥ 50 mm: about 10 s of motion
+    _wait(viewer, lambda: (j := _jog(viewer))["moving"] and j["commanded"][0] < x0 - 1, 30,
+          "the jog to move")
     other.close()
     st = wait_until(lambda: not (j := _jog(viewer))["jogging"] and j, 20, "the jog to stop")
     assert "disconnected" in st["ended"]
-    assert st["commanded"][0] > x0 - 20 + 1  # braked before the target
+    assert st["commanded"][0] > -50 + 1  # braked before the target
     assert viewer.state()["controller"]["fault"] is None  # a smooth stop, not a fault

@@ -18,7 +18,6 @@ import numpy as np
 
 from hexview.constraints import CONSTRAINT_UNITS, CONSTRAINTS, _scales, raw_margins
 from hexview.geometry import Geometry
-from hexview.limits import AXES, AxisLimit, axis_limits
 
 __all__ = ["ClampResult", "JogMargin", "clamp_target", "conditional_ranges"]
 
@@ -142,25 +141,60 @@ def clamp_target(geom: Geometry, current: np.ndarray, requested: np.ndarray,
 
 def conditional_ranges(geom: Geometry, pose: np.ndarray,
                        bracket: tuple[float, float] = (200.0, 90.0),
-                       tol: float = 1e-5) -> dict[str, AxisLimit] | None:
+                       step: tuple[float, float] = (1.0, 0.5),
+                       tol: float = 1e-6) -> np.ndarray | None:
     """Feasible interval of each axis with the other five held at ``pose``.
+
+    All twelve searches (six axes, both directions) run as one batch: a scan outward in
+    ``step`` increments brackets the first infeasible point of each ray, then the brackets are
+    bisected together (about 20 batched halvings). No binding constraint is computed, which
+    is what makes this fast enough to redo on every pose change.
 
     Parameters
     ----------
     geom : Geometry
     pose : (6,) array, mm/deg
     bracket : (mm, deg)
-        Largest excursion searched from ``pose``.
+        Largest excursion searched from ``pose`` (an unbounded ray reports this end).
+    step : (mm, deg)
+        Scan step; an infeasible sliver thinner than this along an axis could be missed.
     tol : float, mm or deg
         Bisection tolerance; the reported ends are feasible.
 
     Returns
     -------
-    dict of AxisLimit, or None
-        Absolute axis values (as :func:`hexview.limits.axis_limits`); None if ``pose`` is
-        infeasible (no interval contains it).
+    (6, 2) array or None
+        ``[[x_min, x_max], [y_min, y_max], …]`` in absolute axis values (mm, deg); None if
+        ``pose`` is infeasible (no interval contains it).
     """
     pose = np.asarray(pose, dtype=float).reshape(6)
     if raw_margins(geom, pose).min() < 0:
         return None
-    return axis_limits(geom, origin=pose, step=(1.0, 1.0), bracket=bracket, tol=tol, axes=AXES)
+    axis = np.repeat(np.arange(6), 2)
+    sign = np.tile([-1.0, 1.0], 6)
+    rot = axis >= 3
+    stp = np.where(rot, step[1], step[0])
+    top = np.where(rot, bracket[1], bracket[0])
+    k_max = int(np.ceil((top / stp).max()))
+    dist = np.minimum(np.arange(1, k_max + 1)[None, :] * stp[:, None], top[:, None])  # (12, K)
+    dirs = np.zeros((12, 6))
+    dirs[np.arange(12), axis] = sign
+
+    def ok_at(d: np.ndarray) -> np.ndarray:  # d (12, K) -> (12, K) feasible
+        return raw_margins(geom, pose + d[..., None] * dirs[:, None, :]).min(axis=(-1, -2)) >= 0
+
+    ok = ok_at(dist)
+    bounded = ~ok.all(axis=1)
+    first = np.where(bounded, np.argmin(ok, axis=1), k_max - 1)
+    rows = np.arange(12)
+    hi = dist[rows, first]
+    lo = np.where(first > 0, dist[rows, np.maximum(first - 1, 0)], 0.0)
+    lo = np.where(bounded, lo, hi)
+    n_iter = int(np.ceil(np.log2(max(stp.max(), tol) / tol)))
+    for _ in range(n_iter):
+        mid = 0.5 * (lo + hi)
+        good = ok_at(mid[:, None])[:, 0]
+        lo = np.where(bounded & good, mid, lo)
+        hi = np.where(bounded & ~good, mid, hi)
+    ends = pose[axis] + sign * lo
+    return ends.reshape(6, 2)

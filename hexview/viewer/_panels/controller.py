@@ -31,7 +31,7 @@ from hexview.controllers import (
     connect_url,
     stream_trajectory,
 )
-from hexview.viewer import _scene_math as sm
+from hexview.viewer._ghost import PlatformGhost
 
 if TYPE_CHECKING:
     from hexview.viewer._app import HexapodViewer
@@ -78,10 +78,7 @@ class ControllerPanel:
         self._streamer: Streamer | None = None
         self._poll_thread: threading.Thread | None = None
         self._poll_stop = threading.Event()
-        self._ghost: viser.FrameHandle | None = None
-        self._ghost_plate: viser.MeshHandle | None = None
-        self._ghost_legs: viser.LineSegmentsHandle | None = None
-        self._ghost_geometry = -1
+        self._ghost = PlatformGhost(app, GHOST_NODE, GHOST_COLOR, GHOST_OPACITY)
         self._streams = 0
 
         gui = app.server.gui
@@ -390,42 +387,10 @@ class ControllerPanel:
         return fb
 
     def _draw_ghost(self, pose: np.ndarray) -> None:
-        snap = self.app.state.snapshot()
-        geom = snap.geometry
-        scene = self.app.server.scene
-        if self._ghost is None or self._ghost_geometry != snap.geometry_version:
-            if self._ghost is not None:
-                self._ghost.remove()
-            r = max(geom.base_radius, geom.platform_radius)
-            rim, thick = max(0.12 * r, 6.0), max(0.06 * r, 4.0)
-            plate = sm.plate_mesh(geom.platform_joints, rim=rim, thickness=thick, below=False,
-                                  color=GHOST_COLOR)
-            self._ghost = scene.add_frame(GHOST_NODE, show_axes=False)
-            self._ghost_plate = scene.add_mesh_simple(
-                f"{GHOST_NODE}/plate", vertices=plate.vertices * sm.SCALE, faces=plate.faces,
-                color=GHOST_COLOR, opacity=GHOST_OPACITY, side="double", cast_shadow=False,
-                receive_shadow=False)
-            self._ghost_legs = None
-            self._ghost_geometry = snap.geometry_version
-        legs = sm.leg_cylinders(geom, pose)
-        segs = np.stack([legs.base, legs.top], axis=1).astype(np.float32)
-        pos, wxyz = sm.platform_transform(geom, pose)
-        with self.app.server.atomic():
-            self._ghost.position = tuple(pos)
-            self._ghost.wxyz = tuple(wxyz)
-            if self._ghost_legs is None:
-                self._ghost_legs = scene.add_line_segments(
-                    f"{GHOST_NODE}_legs", points=segs, colors=GHOST_COLOR, thickness=2.0,
-                    thickness_units="screen")
-            else:
-                self._ghost_legs.points = segs
-        self._ghost_visibility()
+        self._ghost.draw(pose, bool(self.show_ghost.value))
 
     def _ghost_visibility(self) -> None:
-        on = bool(self.show_ghost.value) and self.measured_pose is not None
-        for h in (self._ghost, self._ghost_legs):
-            if h is not None:
-                h.visible = on
+        self._ghost.set_visible(bool(self.show_ghost.value) and self.measured_pose is not None)
 
     # -- GUI state --------------------------------------------------------------------------
     def _refresh(self) -> None:

@@ -3,8 +3,10 @@
 With a controller connected in the controller panel, the *jog the machine* toggle starts a
 :class:`~hexview.jog.JogLoop` at the controller panel's stream rate: the pose sliders, their
 number boxes, this panel's step buttons and the trajectory panel's drag gizmo then set the
-*target*; the machine follows with jerk-limited motion and the displayed platform is the
-commanded pose (the controller panel's translucent ghost is the measured one).
+*target*; the machine follows with jerk-limited motion. The sliders and the solid platform
+show the (clamped) target, an orange translucent platform the commanded pose and the controller
+panel's blue ghost the measured one. (The sliders are never moved with the commanded pose: a
+browser may send a value it was just sent back as if typed, which would become a new target.)
 
 Every target — with or without a controller — is clamped to the last feasible pose on the
 segment from the current pose (unless *explore beyond the limits* is on), and the panel names
@@ -27,6 +29,7 @@ import viser
 
 from hexview.jog import ClampResult, JogLoop, clamp_target, conditional_ranges
 from hexview.limits import AXES, AXIS_UNITS
+from hexview.viewer._ghost import PlatformGhost
 
 if TYPE_CHECKING:
     from hexview.viewer._app import HexapodViewer
@@ -34,8 +37,10 @@ if TYPE_CHECKING:
 
 __all__ = ["JogPanel"]
 
-#: How often the displayed (commanded) platform follows the jog, Hz.
+#: How often the commanded platform follows the jog, Hz.
 DISPLAY_HZ = 20.0
+COMMANDED_NODE = "/jog_commanded"
+COMMANDED_COLOR = (255, 140, 30)
 
 
 class JogPanel:
@@ -59,6 +64,7 @@ class JogPanel:
         self._last_display = 0.0
         self._max_measured = np.full(6, -np.inf)
         self._min_measured = np.full(6, np.inf)
+        self.commanded_ghost = PlatformGhost(app, COMMANDED_NODE, COMMANDED_COLOR, 0.5)
         gui = app.server.gui
         with gui.add_folder("Jog"):
             self.jog_box = gui.add_checkbox(
@@ -167,10 +173,16 @@ class JogPanel:
         loop = self.loop
         if loop is not None:
             loop.close()
-            self.app.set_pose(loop.jogger.pose, source=self)
         self._end(reason)
 
     def _end(self, reason: str) -> None:
+        loop = self.loop
+        if loop is not None and loop.jogger is not None:
+            # the model goes to where the machine was commanded last (it stopped short of the
+            # target after a smooth stop or a fault)
+            self.app.set_pose(loop.jogger.pose, source=self)
+            self._last_pose = loop.jogger.pose
+        self.commanded_ghost.set_visible(False)
         with self._lock:
             self.holder = None
             self.ended = reason
@@ -194,9 +206,7 @@ class JogPanel:
         now = time.monotonic()
         if now - self._last_display >= 1.0 / DISPLAY_HZ:
             self._last_display = now
-            pose = loop.jogger.pose
-            self._last_pose = pose
-            self.app.set_pose(pose, source=self)
+            self.commanded_ghost.draw(loop.jogger.pose)
             self._refresh()
 
     # -- targets --------------------------------------------------------------------------
@@ -208,12 +218,12 @@ class JogPanel:
             assert self.loop is not None
             if self.holder is not None and client_id is not None and client_id != self.holder:
                 self.refused_clients += 1
-                self.app.set_pose(self.loop.jogger.pose, source=self)
+                self.app.set_pose(self.loop.jogger.target, source=self)
                 self._notify(client_id, "Jog", f"read-only: client {self.holder} holds jog "
                              "control")
                 return None
             self.clamp = self.loop.set_target(pose)
-            self.app.set_pose(self.loop.jogger.pose, source=self)
+            self.app.set_pose(self.clamp.target, source=self)
         elif self.explore_box.value:
             self.clamp = None
             self.app.set_pose(pose, source=self)
@@ -233,7 +243,6 @@ class JogPanel:
     def _on_pose_set(self, pose: np.ndarray, source: object) -> None:
         if source is self:
             return
-        from hexview.viewer._panels.controller import ControllerPanel
         from hexview.viewer._panels.pose import PosePanel
         from hexview.viewer._panels.trajectory import TrajectoryPanel
 
@@ -241,7 +250,7 @@ class JogPanel:
                 isinstance(source, TrajectoryPanel) and not source.playing):
             # the pose controls and the drag gizmo are jog inputs
             self.set_target(pose, getattr(source, "last_client_id", None))
-        elif not isinstance(source, ControllerPanel):
+        else:  # the API, playback, a stream: where the next clamped segment starts
             self._last_pose = np.asarray(pose, float).copy()
 
     # -- readouts -------------------------------------------------------------------------
@@ -249,13 +258,14 @@ class JogPanel:
         t0 = time.perf_counter()
         cr = conditional_ranges(geometry, pose)
         self.ranges_ms = [*self.ranges_ms[-199:], 1e3 * (time.perf_counter() - t0)]
-        self.ranges = None if cr is None else {a: (cr[a].min, cr[a].max) for a in AXES}
+        self.ranges = None if cr is None else {a: (float(cr[i, 0]), float(cr[i, 1]))
+                                               for i, a in enumerate(AXES)}
         if cr is None:
             self.ranges_md.content = "**outside the workspace**: no feasible interval"
             return
         rows = ["| axis | from here (others held) |", "|---|---|"]
-        for a, u in zip(AXES, AXIS_UNITS, strict=True):
-            rows.append(f"| {a} | {cr[a].min:.2f} … {cr[a].max:.2f} {u} |")
+        for i, (a, u) in enumerate(zip(AXES, AXIS_UNITS, strict=True)):
+            rows.append(f"| {a} | {cr[i, 0]:.2f} … {cr[i, 1]:.2f} {u} |")
         self.ranges_md.content = "\n".join(rows)
 
     def _refresh(self) -> None:
@@ -277,7 +287,9 @@ class JogPanel:
                          "(legs turn red), nothing is clamped")
         elif self.clamp is not None and self.clamp.clamped:
             lines.append(f"**{self.clamp.describe()}**")
-        self.status.content = "\n\n".join(lines)
+        text = "\n\n".join(lines)
+        if text != self.status.content:  # unchanged text: no GUI message, no re-layout
+            self.status.content = text
 
     def state_dict(self) -> dict[str, Any]:
         loop = self.loop
