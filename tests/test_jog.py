@@ -213,9 +213,10 @@ def test_cli_jog_steps_and_clamps(monkeypatch, capsys):
 
     from hexview.cli import main
 
-    monkeypatch.setattr("sys.stdin", io.StringIO("x++\nx=70\nwhere\nquit\n"))
+    # z is the shortest way to the boundary (26 mm, ~5 s of real-time motion)
+    monkeypatch.setattr("sys.stdin", io.StringIO("x++\nz=40\nwhere\nquit\n"))
     assert main(["jog", "--controller", "sim://", "--rate", "200", "--step", "0.5"]) == 0
     out = capsys.readouterr().out
     assert "commanded 1.0000, 0.0000" in out
-    assert "clamped: stopped at the boundary: leg 6 base_inclination" in out
+    assert "clamped: stopped at the boundary: leg 6 stroke_high" in out
     assert "0 refused" in out
