@@ -220,3 +220,28 @@ def test_cli_jog_steps_and_clamps(monkeypatch, capsys):
     assert "commanded 1.0000, 0.0000" in out
     assert "clamped: stopped at the boundary: leg 6 stroke_high" in out
     assert "0 refused" in out
+
+
+def test_jog_loop_keeps_inside_a_pi_controllers_travel_range():
+    """pi:// against the loopback GCS mock: the controller's own TMN?/TMX? range (narrower
+    than the workspace here) clamps the target, and no setpoint is refused."""
+    from gcs_server import GCSMockServer
+
+    from hexview.controllers.pi import PIController
+
+    with GCSMockServer(travel=(2.0, 2.0, 2.0, 1.0, 1.0, 1.0), velocity=50.0) as server:
+        ctl = PIController(GEOM, server.host, server.port, velocity=50.0, timeout=0.5)
+        ctl.connect()
+        try:
+            with JogLoop(ctl, rate_hz=50.0) as loop:
+                res = loop.set_target([5.0, 0, 0, 0, 0, 0])
+                assert res.clamped and res.constraint == "travel_range"
+                assert 1.99 < res.target[0] < 2.0
+                deadline = time.monotonic() + 20
+                while loop.jogger.moving and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                time.sleep(0.2)
+                assert abs(loop.measured[0] - res.target[0]) < 1e-3
+            assert ctl.fault is None and loop.refused == 0
+        finally:
+            ctl.disconnect()

@@ -11,17 +11,25 @@
 Units: mm, degrees, seconds.
 """
 
-from hexview.jog.clamp import ClampResult, JogMargin, clamp_target, conditional_ranges
+from hexview.jog.clamp import (
+    ClampResult,
+    JogMargin,
+    PoseFilter,
+    clamp_target,
+    conditional_ranges,
+)
 from hexview.jog.generator import Jogger, TrajectoryCheck
-from hexview.jog.loop import JogLoop, measured_pose
+from hexview.jog.loop import JogLoop, measured_pose, travel_filter
 
 __all__ = [
     "ClampResult",
     "JogMargin",
+    "PoseFilter",
     "JogLoop",
     "Jogger",
     "TrajectoryCheck",
     "clamp_target",
     "conditional_ranges",
     "measured_pose",
+    "travel_filter",
 ]

@@ -12,6 +12,7 @@ Units: mm and degrees; poses ``(x, y, z, rx, ry, rz)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,11 @@ import numpy as np
 from hexview.constraints import CONSTRAINT_UNITS, CONSTRAINTS, _scales, raw_margins
 from hexview.geometry import Geometry
 
-__all__ = ["ClampResult", "JogMargin", "clamp_target", "conditional_ranges"]
+__all__ = ["ClampResult", "JogMargin", "PoseFilter", "clamp_target", "conditional_ranges"]
+
+#: An extra constraint on poses: ``(N, 6)`` mm/deg → ``(N,)`` bool, True where allowed (e.g. a
+#: controller's own travel range, see :func:`hexview.jog.loop.travel_filter`).
+PoseFilter = Callable[[np.ndarray], np.ndarray]
 
 #: Pose-space length of 1 degree for choosing scan steps (a platform joint ~107 mm from the
 #: pivot moves ~1.9 mm per degree).
@@ -64,9 +69,11 @@ class ClampResult:
     fraction : float
         Position of ``target`` on the segment, 0 (current pose) … 1 (requested).
     leg : int
-        1..6, the leg whose constraint stops the segment (0 when not clamped).
+        1..6, the leg whose constraint stops the segment (0 when not clamped, or when an
+        extra constraint such as the controller's travel range stops it).
     constraint : str
-        One of :data:`hexview.constraints.CONSTRAINTS` ("" when not clamped).
+        One of :data:`hexview.constraints.CONSTRAINTS`, ``"travel_range"`` for the extra
+        constraint ("" when not clamped).
     """
 
     requested: np.ndarray
@@ -80,6 +87,9 @@ class ClampResult:
         """One line for a readout, e.g. ``'stopped at the boundary: leg 6 base_inclination'``."""
         if not self.clamped:
             return "target inside the workspace"
+        if self.constraint == "travel_range":
+            return (f"stopped at the controller's travel range "
+                    f"({self.fraction * 100:.1f} % of the way)")
         if self.leg == 0:
             return "current pose is outside the workspace: target refused"
         unit = CONSTRAINT_UNITS[CONSTRAINTS.index(self.constraint)]
@@ -87,12 +97,17 @@ class ClampResult:
                 f"({self.fraction * 100:.1f} % of the way, margin kept in {unit})")
 
 
-def _ok(geom: Geometry, poses: np.ndarray, margin: np.ndarray) -> np.ndarray:
-    return (raw_margins(geom, poses) - margin).min(axis=(-1, -2)) >= 0.0
+def _ok(geom: Geometry, poses: np.ndarray, margin: np.ndarray,
+        extra: PoseFilter | None = None) -> np.ndarray:
+    ok = (raw_margins(geom, poses) - margin).min(axis=(-1, -2)) >= 0.0
+    if extra is not None:
+        ok &= np.asarray(extra(poses.reshape(-1, 6)), bool).reshape(ok.shape)
+    return ok
 
 
 def clamp_target(geom: Geometry, current: np.ndarray, requested: np.ndarray,
-                 margin: JogMargin | None = None) -> ClampResult:
+                 margin: JogMargin | None = None,
+                 extra: PoseFilter | None = None) -> ClampResult:
     """Clamp ``requested`` onto the feasible part of the segment from ``current``.
 
     Parameters
@@ -102,6 +117,8 @@ def clamp_target(geom: Geometry, current: np.ndarray, requested: np.ndarray,
         Where the motion starts (normally feasible).
     requested : (6,) array, mm/deg
     margin : JogMargin, optional
+    extra : PoseFilter, optional
+        A further constraint (e.g. the controller's travel range), applied like the workspace.
 
     Returns
     -------
@@ -114,8 +131,8 @@ def clamp_target(geom: Geometry, current: np.ndarray, requested: np.ndarray,
     m = (margin or JogMargin()).vector()
     if not np.isfinite(req).all():
         raise ValueError(f"jog target must be finite, got {req.tolist()}")
-    if not _ok(geom, cur[None], m)[0]:
-        if _ok(geom, req[None], m)[0]:
+    if not _ok(geom, cur[None], m, extra)[0]:
+        if _ok(geom, req[None], m, extra)[0]:
             return ClampResult(req, req.copy(), False)
         return ClampResult(req, cur.copy(), True, 0.0, 0, "")
     # even with both ends inside, the segment may leave the workspace in between: scan it
@@ -123,18 +140,20 @@ def clamp_target(geom: Geometry, current: np.ndarray, requested: np.ndarray,
     length = float(np.hypot(np.linalg.norm(d[:3]), _MM_PER_DEG * np.linalg.norm(d[3:])))
     n = int(min(4000, max(8, np.ceil(length / _SCAN_STEP_MM))))
     s = np.arange(1, n + 1) / n
-    ok = _ok(geom, cur + s[:, None] * d, m)
+    ok = _ok(geom, cur + s[:, None] * d, m, extra)
     if ok.all():
         return ClampResult(req, req.copy(), False)
     k = int(np.argmin(ok))  # first infeasible step
     lo, hi = (s[k - 1] if k > 0 else 0.0), s[k]
     for _ in range(_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        if _ok(geom, (cur + mid * d)[None], m)[0]:
+        if _ok(geom, (cur + mid * d)[None], m, extra)[0]:
             lo = mid
         else:
             hi = mid
     past = (raw_margins(geom, cur + hi * d) - m) / _scales(geom)
+    if past.min() >= 0.0:  # the workspace is fine there: the extra constraint stopped it
+        return ClampResult(req, cur + lo * d, True, float(lo), 0, "travel_range")
     leg, c = np.unravel_index(int(np.argmin(past)), past.shape)
     return ClampResult(req, cur + lo * d, True, float(lo), int(leg) + 1, CONSTRAINTS[int(c)])
 

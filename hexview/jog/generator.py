@@ -30,7 +30,7 @@ import numpy as np
 
 from hexview.constraints import raw_margins
 from hexview.geometry import Geometry
-from hexview.jog.clamp import ClampResult, JogMargin, clamp_target
+from hexview.jog.clamp import ClampResult, JogMargin, PoseFilter, clamp_target
 from hexview.kinematics import leg_lengths
 from hexview.trajectory import DEFAULT_LEG_VELOCITY, MotionLimits
 
@@ -109,6 +109,10 @@ class Jogger:
     clamp : bool
         Clamp targets to the workspace (True). False keeps the trajectory checks but lets a
         target outside be refused instead of clamped (for tests of the checks).
+    travel : PoseFilter, optional
+        A further constraint checked like the travel box, e.g. the controller's own travel
+        range in its own axes (:func:`hexview.jog.loop.travel_filter`); the clamp keeps a
+        ``margin`` inside it.
     """
 
     def __init__(
@@ -124,6 +128,7 @@ class Jogger:
         axis_min: Sequence[float] | None = None,
         axis_max: Sequence[float] | None = None,
         clamp: bool = True,
+        travel: PoseFilter | None = None,
     ) -> None:
         from ruckig import InputParameter, OutputParameter, Ruckig, Trajectory
 
@@ -141,6 +146,7 @@ class Jogger:
         self.axis_min = None if axis_min is None else np.asarray(axis_min, float)
         self.axis_max = None if axis_max is None else np.asarray(axis_max, float)
         self.clamp_enabled = bool(clamp)
+        self.travel = travel
         self._otg = Ruckig(DOF, self.dt)
         self._inp = InputParameter(DOF)
         self._out = OutputParameter(DOF)
@@ -234,6 +240,8 @@ class Jogger:
             box |= bool((pos < self.axis_min).any())
         if self.axis_max is not None:
             box |= bool((pos > self.axis_max).any())
+        if self.travel is not None and len(pos):
+            box |= not bool(np.asarray(self.travel(pos), bool).all())
         ok = min_margin >= 0.0 and speed <= self.leg_velocity * LEG_SPEED_USE and not box
         self.checks += 1
         return TrajectoryCheck(ok, len(pos), min_margin, speed, box)
@@ -293,7 +301,19 @@ class Jogger:
         req = np.asarray(requested, dtype=float).reshape(DOF)
         if not self.clamp_enabled:
             return ClampResult(req, req.copy(), False)
-        return clamp_target(self.geometry, self.pose, req, self.margin)
+        return clamp_target(self.geometry, self.pose, req, self.margin, self._travel_inside)
+
+    def _travel_inside(self, poses: np.ndarray) -> np.ndarray:
+        """The clamp's extra constraint: the travel box and filter, with the margin kept."""
+        ok = np.ones(poses.shape[0], bool)
+        e = self.margin.stroke
+        if self.axis_min is not None:
+            ok &= (poses >= self.axis_min + e).all(axis=1)
+        if self.axis_max is not None:
+            ok &= (poses <= self.axis_max - e).all(axis=1)
+        if self.travel is not None:
+            ok &= np.asarray(self.travel(poses), bool)
+        return ok
 
     def set_target(self, requested: Sequence[float] | np.ndarray) -> ClampResult:
         """New absolute target; clamped to the workspace, then committed (or made pending).

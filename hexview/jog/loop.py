@@ -28,7 +28,30 @@ from hexview.controllers.streaming import Watchdog
 from hexview.jog.clamp import ClampResult
 from hexview.jog.generator import Jogger
 
-__all__ = ["JogLoop", "measured_pose"]
+__all__ = ["JogLoop", "measured_pose", "travel_filter"]
+
+#: Kept inside a controller's own travel range by the clamp, mm / deg.
+TRAVEL_MARGIN = 0.005
+
+
+def travel_filter(controller: ControllerAdapter) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The controller's own travel range as a pose filter (hexview poses in, bool out), or
+    None when it has none. For a PI controller: ``TMN?`` / ``TMX?`` in PI's X Y Z U V W, read
+    at connect, shrunk by :data:`TRAVEL_MARGIN` (its adapter refuses setpoints outside)."""
+    lo = getattr(controller, "travel_min", None)
+    hi = getattr(controller, "travel_max", None)
+    if lo is None or hi is None or getattr(controller, "kind", "") != "pi":
+        return None
+    from hexview.controllers.pi import pi_from_pose
+
+    lo = np.asarray(lo, float) + TRAVEL_MARGIN
+    hi = np.asarray(hi, float) - TRAVEL_MARGIN
+
+    def inside(poses: np.ndarray) -> np.ndarray:
+        v = pi_from_pose(np.asarray(poses, float).reshape(-1, 6))
+        return ((v >= lo) & (v <= hi)).all(axis=1)
+
+    return inside
 
 
 def measured_pose(controller: ControllerAdapter) -> np.ndarray:
@@ -52,7 +75,8 @@ class JogLoop:
         Setpoint rate (the adapter's cycle; PI over TCP 20–100 Hz).
     jogger_options : dict, optional
         Passed to :class:`Jogger` (``limits``, ``margin``, ``deadman_s``, ``clamp``); the leg
-        speed limit and the travel box come from the adapter's ``limits``.
+        speed limit and the travel box come from the adapter's ``limits``, and a PI
+        controller's own travel range from :func:`travel_filter`.
     realtime : bool
         Pace cycles on the wall clock (True); False runs as fast as the adapter accepts
         (simulator tests).
@@ -125,7 +149,7 @@ class JogLoop:
         self.measured = here
         lim = ctl.limits
         opts = {"leg_velocity": lim.max_leg_speed, "axis_min": lim.axis_min,
-                "axis_max": lim.axis_max, **self._jogger_options}
+                "axis_max": lim.axis_max, "travel": travel_filter(ctl), **self._jogger_options}
         self.jogger = Jogger(ctl.geometry, here, rate_hz=self.rate_hz, **opts)
         ctl._streaming = True
         self._thread = threading.Thread(target=self._run, name="hexview-jog", daemon=True)
