@@ -7,6 +7,7 @@ from hexview.viewer._panels.controller import ControllerPanel
 from hexview.viewer._panels.design import DesignPanel
 from hexview.viewer._panels.export import ExportPanel
 from hexview.viewer._panels.geometry import GeometryPanel
+from hexview.viewer._panels.jog import JogPanel
 from hexview.viewer._panels.pose import PosePanel
 from hexview.viewer._panels.projections import ProjectionsPanel
 from hexview.viewer._panels.readout import ReadoutPanel
@@ -20,6 +21,7 @@ __all__ = [
     "DesignPanel",
     "ExportPanel",
     "GeometryPanel",
+    "JogPanel",
     "PosePanel",
     "ProjectionsPanel",
     "ReadoutPanel",
@@ -30,4 +32,5 @@ __all__ = [
 
 #: Panels a default viewer builds, top to bottom.
 DEFAULT_PANELS = (PosePanel, ReadoutPanel, WorkspacePanel, GeometryPanel, DesignPanel,
-                  ExportPanel, TrajectoryPanel, ControllerPanel, ViewPanel, ProjectionsPanel)
+                  ExportPanel, TrajectoryPanel, ControllerPanel, JogPanel, ViewPanel,
+                  ProjectionsPanel)
