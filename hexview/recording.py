@@ -1,17 +1,22 @@
-"""Recording CSV (DESIGN.md §3): a validating reader and a crash-safe incremental writer.
+"""Recordings (DESIGN.md §3): validating readers and crash-safe incremental writers, CSV or
+Parquet (chosen by the file extension, ``.parquet`` / ``.pq``), and a lazy chunked reader.
 
-Format: optional leading ``# key: value`` metadata lines, one header row, one row per sample.
+CSV format: optional leading ``# key: value`` metadata lines, one header row, one row per sample.
 Fixed columns: ``t`` (s), ``cmd_x … cmd_rz`` (mm, deg), optional ``cmd_L1 … cmd_L6``,
 ``meas_L1 … meas_L6`` (mm), ``ext_x … ext_rz`` (mm, deg; empty or NaN where not measured),
 ``payload_kg``. Extra columns are allowed and kept. A ``limits`` recording has the columns
 ``axis, direction, limit`` instead.
+
+Parquet format: the same columns (float64, text columns as strings, NaN stored as null), the
+``key: value`` metadata as the file's key-value metadata, written one row group at a time so
+a killed writer leaves every completed group readable (see :mod:`hexview._parquet`).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -26,7 +31,10 @@ __all__ = [
     "Recording",
     "RecordingError",
     "RecordingWriter",
+    "is_parquet",
+    "iter_chunks",
     "read_recording",
+    "recording_info",
     "write_recording",
 ]
 
@@ -154,8 +162,23 @@ def _parse_metadata_line(line: str) -> tuple[str, str] | None:
     return key.strip(), value.strip()
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Read and validate a recording CSV.
+def is_parquet(path: str | Path) -> bool:
+    """True when the path names a Parquet recording (``.parquet`` or ``.pq``)."""
+    return Path(path).suffix.lower() in (".parquet", ".pq")
+
+
+def read_recording(path: str | Path, columns: Iterable[str] | None = None,
+                   rows: slice | tuple[int, int] | None = None) -> Recording:
+    """Read and validate a recording (CSV or Parquet, by the extension).
+
+    Parameters
+    ----------
+    path : str or Path
+    columns : iterable of str, optional
+        Read only these columns (default all). A partial read skips the checks that need
+        columns it did not read.
+    rows : slice or (start, stop), optional
+        Read only these data rows (0-based, stop exclusive).
 
     Raises
     ------
@@ -164,6 +187,39 @@ def read_recording(path: str | Path) -> Recording:
         or a malformed header; the message names the file.
     """
     path = Path(path)
+    if is_parquet(path) or columns is not None or rows is not None:
+        return _read_chunked(path, columns, rows)
+    try:
+        return _read_chunked(path, None, None)
+    except RecordingError:  # the line-by-line reader names the exact line and column
+        return _read_csv_lines(path)
+
+
+def _read_chunked(path: Path, columns: Iterable[str] | None,
+                  rows: slice | tuple[int, int] | None) -> Recording:
+    from hexview import _recording_io as rio
+
+    metadata, names, _ = rio.recording_info(path)
+    want = names if columns is None else list(columns)
+    parts: dict[str, list[np.ndarray]] = {c: [] for c in want}
+    for chunk in rio.iter_chunks(path, want, rows):
+        for c in want:
+            parts[c].append(chunk[c])
+    data = {}
+    for c in want:
+        if parts[c]:
+            data[c] = np.concatenate(parts[c])
+        else:
+            data[c] = np.zeros(0, dtype=object if c in TEXT_COLUMNS else float)
+    truncated = rio.parquet_truncated(path) if is_parquet(path) else rio.csv_truncated(path)
+    rec = Recording(metadata=metadata, columns=want, data=data, path=path, truncated=truncated)
+    first = 0 if rows is None else (rows.start or 0) if isinstance(rows, slice) else rows[0]
+    if columns is None:  # (a full CSV read that fails here is re-read line by line)
+        _validate(rec, np.arange(first + 1, first + len(rec) + 1), "data row")
+    return rec
+
+
+def _read_csv_lines(path: Path) -> Recording:
     try:
         raw = path.read_text()
     except OSError as exc:
@@ -245,8 +301,8 @@ def read_recording(path: str | Path) -> Recording:
     return rec
 
 
-def _validate(rec: Recording, linenos: list[int]) -> None:
-    """Check columns and times; ``linenos[r]`` is the file line of data row r."""
+def _validate(rec: Recording, linenos, where: str = "line") -> None:
+    """Check columns and times; ``linenos[r]`` is the file line (or row) of data row r."""
     path = rec.path
     kind = rec.metadata.get("kind")
     if kind is not None and kind not in KINDS:
@@ -260,10 +316,10 @@ def _validate(rec: Recording, linenos: list[int]) -> None:
         for r, (ax, d) in enumerate(zip(rec.data["axis"], rec.data["direction"], strict=True)):
             if ax not in POSE_AXES:
                 raise RecordingError(
-                    f"{path}: line {linenos[r]}: axis must be one of x,y,z,rx,ry,rz, got {ax!r}"
+                    f"{path}: {where} {linenos[r]}: axis must be one of x,y,z,rx,ry,rz, got {ax!r}"
                 )
             if d not in ("+", "-"):
-                raise RecordingError(f"{path}: line {linenos[r]}: direction must be + or -")
+                raise RecordingError(f"{path}: {where} {linenos[r]}: direction must be + or -")
         return
     missing = [c for c in ("t", *CMD_POSE) if c not in rec.data]
     if missing:
@@ -276,17 +332,17 @@ def _validate(rec: Recording, linenos: list[int]) -> None:
     t = rec.data["t"]
     if np.isnan(t).any():
         r = int(np.argmax(np.isnan(t)))
-        raise RecordingError(f"{path}: line {linenos[r]}: column 't' is empty")
+        raise RecordingError(f"{path}: {where} {linenos[r]}: column 't' is empty")
     dt = np.diff(t)
     if (dt < 0).any():
         r = int(np.argmax(dt < 0)) + 1
         raise RecordingError(
-            f"{path}: line {linenos[r]}: time decreases ({t[r - 1]:g} → {t[r]:g} s)"
+            f"{path}: {where} {linenos[r]}: time decreases ({t[r - 1]:g} → {t[r]:g} s)"
         )
     for c in CMD_POSE:
         if np.isnan(rec.data[c]).any():
             r = int(np.argmax(np.isnan(rec.data[c])))
-            raise RecordingError(f"{path}: line {linenos[r]}: column '{c}' is empty")
+            raise RecordingError(f"{path}: {where} {linenos[r]}: column '{c}' is empty")
 
 
 def _fmt(v: object) -> str:
@@ -313,11 +369,22 @@ class RecordingWriter:
     block_rows : int
         Rows buffered before a flush.
 
+    A ``.parquet`` / ``.pq`` path gives a Parquet writer
+    (:class:`hexview._recording_io.ParquetRecordingWriter`, same methods), whose durable unit
+    is a row group of ``group_rows`` rows (default 65 536) instead of a block.
+
     Examples
     --------
     >>> with RecordingWriter("rec.csv", ["t", *CMD_POSE], {"kind": "tracking"}) as w:
     ...     w.write(np.zeros((10, 7)))
     """
+
+    def __new__(cls, path: str | Path, *args: object, **kwargs: object) -> RecordingWriter:
+        if cls is RecordingWriter and is_parquet(path):
+            from hexview._recording_io import ParquetRecordingWriter
+
+            cls = ParquetRecordingWriter
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -402,6 +469,47 @@ class RecordingWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def iter_chunks(path: str | Path, columns: Iterable[str] | None = None,
+                rows: slice | tuple[int, int] | None = None,
+                chunk_rows: int = 65_536) -> Iterator[dict[str, np.ndarray]]:
+    """Read a recording lazily, chunk by chunk, in bounded memory (CSV or Parquet).
+
+    Parameters
+    ----------
+    path : str or Path
+    columns : iterable of str, optional
+        Only these columns (default all); Parquet reads nothing else from disk.
+    rows : slice or (start, stop), optional
+        Only these data rows (0-based, stop exclusive); Parquet skips whole row groups.
+    chunk_rows : int
+        Rows per chunk for Parquet (CSV chunks are ~8 MB of text, ~30 000 rows).
+
+    Yields
+    ------
+    dict[str, ndarray]
+        One array per column: float (NaN where empty) or, for text columns, object.
+        Chunk sizes do not depend on the recording's length.
+
+    Raises
+    ------
+    RecordingError
+        For a missing column, a malformed file or an infinite value.
+    """
+    from hexview._recording_io import iter_chunks as _iter
+
+    yield from _iter(path, columns, rows, chunk_rows)
+
+
+def recording_info(path: str | Path) -> tuple[dict[str, str], list[str], int | None]:
+    """``(metadata, columns, number of rows)`` without reading the data.
+
+    The row count is known without a scan for Parquet only (None for CSV).
+    """
+    from hexview._recording_io import recording_info as _info
+
+    return _info(path)
 
 
 def write_recording(
