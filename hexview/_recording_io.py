@@ -43,13 +43,13 @@ class ParquetRecordingWriter(RecordingWriter):
 
     def __init__(self, path: str | Path, columns: Iterable[str],
                  metadata: Mapping[str, object] | None = None, block_rows: int = 2000,
-                 group_rows: int = GROUP_ROWS) -> None:
+                 group_rows: int | None = None) -> None:
         self.path = Path(path)
         self.columns = list(columns)
         if len(set(self.columns)) != len(self.columns):
             raise ValueError(f"{self.path}: duplicate column names")
         self.block_rows = int(block_rows)
-        self.group_rows = max(1, int(group_rows))
+        self.group_rows = max(1, int(group_rows or GROUP_ROWS))
         meta = {"writer": "hexview.recording", **(metadata or {})}
         schema = schema_for(self.columns, meta, TEXT_COLUMNS)
         floats = [c for c in self.columns if c not in TEXT_COLUMNS]
@@ -87,6 +87,21 @@ class ParquetRecordingWriter(RecordingWriter):
             else:
                 part[c] = np.array([math.nan if v == "" else float(v) for v in vals])
         self._add(part, len(cells))
+
+    def write_columns(self, data: Mapping[str, np.ndarray]) -> None:
+        """Append rows given as one array per column name (missing columns are left empty)."""
+        self._check_open()
+        n = len(next(iter(data.values())))
+        part = {}
+        for c in self.columns:
+            if c not in data:
+                part[c] = np.full(n, "" if c in TEXT_COLUMNS else np.nan,
+                                  dtype=object if c in TEXT_COLUMNS else float)
+            elif c in TEXT_COLUMNS:
+                part[c] = np.array([str(v) for v in data[c]], dtype=object)
+            else:
+                part[c] = np.asarray(data[c], dtype=float)
+        self._add(part, n)
 
     def _add(self, part: dict[str, np.ndarray], n: int) -> None:
         if n == 0:
@@ -213,10 +228,11 @@ def iter_chunks(path: str | Path, columns: Iterable[str] | None = None,
         n = len(cols[0]) if cols else 0
         lo = max(0, start - first)
         hi = min(n, int(min(stop, first + n)) - first)
-        if hi > lo:
-            chunk = {c: _numpy(a.slice(lo, hi - lo), c) for c, a in zip(names, cols, strict=True)}
+        for a0 in range(lo, hi, chunk_rows):  # CSV batches are by bytes: cut to chunk_rows
+            m = min(chunk_rows, hi - a0)
+            chunk = {c: _numpy(a.slice(a0, m), c) for c, a in zip(names, cols, strict=True)}
             _check_chunk(path, chunk, row0)
-            row0 += hi - lo
+            row0 += m
             yield chunk
         if first + n >= stop:
             return

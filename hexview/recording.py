@@ -368,6 +368,8 @@ class RecordingWriter:
         Written as ``# key: value`` lines.
     block_rows : int
         Rows buffered before a flush.
+    group_rows : int, optional
+        Parquet only: rows per row group (default 65 536).
 
     A ``.parquet`` / ``.pq`` path gives a Parquet writer
     (:class:`hexview._recording_io.ParquetRecordingWriter`, same methods), whose durable unit
@@ -392,7 +394,9 @@ class RecordingWriter:
         columns: Iterable[str],
         metadata: Mapping[str, object] | None = None,
         block_rows: int = 2000,
+        group_rows: int | None = None,
     ) -> None:
+        del group_rows  # Parquet only
         self.path = Path(path)
         self.columns = list(columns)
         self.block_rows = int(block_rows)
@@ -484,7 +488,7 @@ def iter_chunks(path: str | Path, columns: Iterable[str] | None = None,
     rows : slice or (start, stop), optional
         Only these data rows (0-based, stop exclusive); Parquet skips whole row groups.
     chunk_rows : int
-        Rows per chunk for Parquet (CSV chunks are ~8 MB of text, ~30 000 rows).
+        Largest number of rows per chunk (CSV is parsed in ~8 MB blocks of text).
 
     Yields
     ------
