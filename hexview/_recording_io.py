@@ -62,7 +62,7 @@ class ParquetRecordingWriter(RecordingWriter):
         if self._sink is None:
             raise ValueError(f"{self.path}: writer is closed")
 
-    def write_block(self, block: np.ndarray, digits: int = 12) -> None:
+    def write_block(self, block: np.ndarray, digits: int | None = 12) -> None:
         """Append a numeric ``(n, len(columns))`` block (``digits`` is for CSV only)."""
         self._check_open()
         arr = np.asarray(block, dtype=float)

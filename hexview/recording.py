@@ -408,18 +408,19 @@ class RecordingWriter:
         self._sync()
         self.rows_written = 0
 
-    def write_block(self, block: np.ndarray, digits: int = 12) -> None:
+    def write_block(self, block: np.ndarray, digits: int | None = 12) -> None:
         """Append a numeric ``(n, len(columns))`` block, formatted in one vectorised pass.
 
-        ``digits`` significant digits (12 keeps 1e-9 mm on 300 mm legs); NaN is written as an
-        empty cell. Full blocks are flushed and fsync'ed like :meth:`write`.
+        ``digits`` significant digits (12 keeps 1e-9 mm on 300 mm legs; None: the shortest
+        text that reads back exactly, as :meth:`write`); NaN is written as an empty cell.
+        Full blocks are flushed and fsync'ed like :meth:`write`.
         """
         if self._file is None:
             raise ValueError(f"{self.path}: writer is closed")
         arr = np.asarray(block, dtype=float)
         if arr.ndim != 2 or arr.shape[1] != len(self.columns):
             raise ValueError(f"block must be (n, {len(self.columns)}), got {arr.shape}")
-        fmt = ",".join([f"%.{digits}g"] * arr.shape[1])
+        fmt = ",".join(["%r" if digits is None else f"%.{digits}g"] * arr.shape[1])
         lines = [fmt % row for row in map(tuple, arr.tolist())]
         if np.isnan(arr).any():
             lines = [",".join("" if c == "nan" else c for c in ln.split(",")) for ln in lines]

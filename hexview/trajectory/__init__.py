@@ -39,7 +39,8 @@ from hexview.trajectory.csv_io import (
     save_trajectory_csv,
     save_waypoints_csv,
 )
-from hexview.trajectory.planning import plan, trajectory_from_samples
+from hexview.trajectory.planning import PlannedChain, plan, plan_chain, trajectory_from_samples
+from hexview.trajectory.streaming import plan_to_file, validate_file
 from hexview.trajectory.types import (
     AXES,
     DEFAULT_ACCELERATION,
@@ -73,6 +74,7 @@ __all__ = [
     "DEFAULT_VELOCITY",
     "InfeasibleTrajectoryError",
     "MotionLimits",
+    "PlannedChain",
     "Trajectory",
     "VALIDATION_CONSTRAINTS",
     "ValidatedTrajectory",
@@ -86,9 +88,12 @@ __all__ = [
     "load_trajectory_csv",
     "load_waypoints_csv",
     "plan",
+    "plan_chain",
+    "plan_to_file",
     "save_trajectory_csv",
     "save_waypoints_csv",
     "trajectory_from_samples",
     "validate",
+    "validate_file",
     "validate_samples",
 ]

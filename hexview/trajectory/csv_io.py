@@ -144,6 +144,25 @@ def load_trajectory_csv(path: str | Path) -> Trajectory:
     return traj
 
 
+def trajectory_metadata(path: Path, geometry: Any, fingerprint: str, rep: Any, rate_hz: float,
+                        limits: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The metadata of a trajectory recording (see :func:`save_trajectory_csv`)."""
+    meta: dict[str, Any] = {"kind": "trajectory", "rate_hz": f"{rate_hz:g}"}
+    src = Path(geometry.source)
+    if src.suffix == ".toml" and src.exists():
+        meta["geometry"] = os.path.relpath(src.resolve(), path.resolve().parent)
+    meta["geometry_name"] = geometry.name
+    meta["geometry_fingerprint"] = fingerprint
+    meta["feasible"] = "true" if rep.feasible else "false"
+    if rep.first_violation is not None:
+        meta["first_violation"] = rep.first_violation.describe()
+    if limits is not None:
+        for k, v in limits.to_json().items():
+            meta[k] = ",".join(f"{x:g}" for x in v)
+    meta.update(extra or {})
+    return meta
+
+
 def save_trajectory_csv(path: str | Path, vt: ValidatedTrajectory,
                         metadata: dict[str, Any] | None = None) -> Path:
     """Write a validated trajectory as a recording CSV (DESIGN.md §3).
@@ -159,20 +178,9 @@ def save_trajectory_csv(path: str | Path, vt: ValidatedTrajectory,
     if not isinstance(vt, ValidatedTrajectory):
         raise TypeError("save_trajectory_csv needs a ValidatedTrajectory (see certify())")
     path = Path(path)
-    traj, rep = vt.trajectory, vt.report
-    meta: dict[str, Any] = {"kind": "trajectory", "rate_hz": f"{traj.rate_hz:g}"}
-    src = Path(vt.geometry.source)
-    if src.suffix == ".toml" and src.exists():
-        meta["geometry"] = os.path.relpath(src.resolve(), path.resolve().parent)
-    meta["geometry_name"] = vt.geometry.name
-    meta["geometry_fingerprint"] = vt.geometry_fingerprint
-    meta["feasible"] = "true" if rep.feasible else "false"
-    if rep.first_violation is not None:
-        meta["first_violation"] = rep.first_violation.describe()
-    if traj.limits is not None:
-        for k, v in traj.limits.to_json().items():
-            meta[k] = ",".join(f"{x:g}" for x in v)
-    meta.update(metadata or {})
+    traj = vt.trajectory
+    meta = trajectory_metadata(path, vt.geometry, vt.geometry_fingerprint, vt.report,
+                               traj.rate_hz, traj.limits, metadata)
     data: dict[str, np.ndarray] = {"t": traj.t}
     for k, c in enumerate(CMD_POSE):
         data[c] = traj.poses[:, k]

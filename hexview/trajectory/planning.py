@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -62,11 +63,75 @@ def plan(
     Trajectory
         Not validated: use :func:`validate` or :func:`certify`.
     """
-    from hexview._trajectory.profile import (
-        chain_segments,
-        evaluate_tables,
-        pass_through_velocities,
-    )
+    chain = plan_chain(waypoints, limits, rate_hz=rate_hz, pass_through=pass_through,
+                       pass_fraction=pass_fraction, dwell_s=dwell_s)
+    w, limits = chain.waypoints, chain.limits
+    t = np.arange(chain.samples) / rate_hz
+    pos, vel, acc, jerk = chain.evaluate(0, chain.samples)
+    idx = chain.waypoint_indices
+    return Trajectory(t=t, poses=pos, velocities=vel, accelerations=acc, jerks=jerk,
+                      waypoint_indices=idx, rate_hz=rate_hz, waypoints=w, limits=limits,
+                      derivatives="analytic", source=source)
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedChain:
+    """A planned trajectory before sampling: evaluate any sample range on demand.
+
+    What :func:`plan` samples all at once; :func:`hexview.trajectory.plan_to_file` samples it
+    chunk by chunk, so an hour at 2 kHz never sits in memory.
+
+    Attributes
+    ----------
+    waypoints : (M, 6) array, mm / deg
+    waypoint_indices : (M,) int array
+    samples : int
+        Number of samples (``t = n / rate_hz``, n = 0 … samples − 1).
+    rate_hz : float
+    limits : MotionLimits
+    """
+
+    tables: list
+    waypoints: np.ndarray
+    waypoint_indices: np.ndarray
+    samples: int
+    rate_hz: float
+    limits: MotionLimits
+
+    @property
+    def duration(self) -> float:
+        return (self.samples - 1) / self.rate_hz
+
+    def evaluate(self, lo: int, hi: int) -> tuple[np.ndarray, ...]:
+        """Poses, velocities, accelerations, jerks ``(hi - lo, 6)`` of samples lo … hi − 1
+        (the waypoint samples exactly on their waypoints)."""
+        from hexview._trajectory.profile import evaluate_tables
+
+        t = np.arange(lo, hi) / self.rate_hz
+        pos, vel, acc, jerk = evaluate_tables(self.tables, t)
+        idx = self.waypoint_indices
+        inside = (idx >= lo) & (idx < hi)
+        if inside.any():
+            w = self.waypoints[inside]
+            err = np.abs(pos[idx[inside] - lo] - w).max()
+            if err > 1e-9 * max(1.0, float(np.abs(self.waypoints).max())):
+                raise RuntimeError(f"internal error: sampled trajectory misses a waypoint by "
+                                   f"{err:g}")
+            pos[idx[inside] - lo] = w  # exact (the profile's end state differs by rounding)
+        return pos, vel, acc, jerk
+
+
+def plan_chain(
+    waypoints: Any,
+    limits: MotionLimits | None = None,
+    *,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    pass_through: bool | Any = False,
+    pass_fraction: float = 0.5,
+    dwell_s: float = 0.0,
+) -> PlannedChain:
+    """Plan as :func:`plan` (same parameters) without sampling: a :class:`PlannedChain`."""
+    from hexview._trajectory.profile import chain_segments, pass_through_velocities
 
     w = _waypoint_array(waypoints)
     limits = limits or MotionLimits()
@@ -84,17 +149,10 @@ def plan(
     wv = pass_through_velocities(w, through, vmax, amax, jmax, pass_fraction)
     chain = chain_segments(w, wv, vmax, amax, jmax, rate_hz,
                            dwell_samples=int(round(dwell_s * rate_hz)))
-    n = int(chain.end_sample) + 1
-    t = np.arange(n) / rate_hz
-    pos, vel, acc, jerk = evaluate_tables(chain.tables, t)
-    idx = chain.waypoint_samples
-    err = np.abs(pos[idx] - w).max()
-    if err > 1e-9 * max(1.0, float(np.abs(w).max())):
-        raise RuntimeError(f"internal error: sampled trajectory misses a waypoint by {err:g}")
-    pos[idx] = w  # exact (the profile's end state differs by rounding only)
-    return Trajectory(t=t, poses=pos, velocities=vel, accelerations=acc, jerks=jerk,
-                      waypoint_indices=idx, rate_hz=rate_hz, waypoints=w, limits=limits,
-                      derivatives="analytic", source=source)
+    return PlannedChain(tables=chain.tables, waypoints=w,
+                        waypoint_indices=np.asarray(chain.waypoint_samples, dtype=np.int64),
+                        samples=int(chain.end_sample) + 1, rate_hz=float(rate_hz),
+                        limits=limits)
 
 
 def trajectory_from_samples(t: np.ndarray, poses: np.ndarray, *, rate_hz: float | None = None,

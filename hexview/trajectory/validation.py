@@ -183,13 +183,35 @@ def _check_times(t: np.ndarray) -> None:
                          f"{t[k]!r} s")
 
 
+def _gradient(t: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``numpy.gradient(f, t, axis=0, edge_order=2)`` with its non-uniform formulas always.
+
+    numpy switches to its uniform-spacing formulas when every spacing is bit-identical, so
+    the derivatives of a window would differ by an ulp from those of the whole file; these
+    formulas use only the two neighbouring spacings, so chunked reads give identical values.
+    """
+    if len(t) == 2:
+        d = (f[1] - f[0]) / (t[1] - t[0])
+        return np.stack([d, d])
+    dx = np.diff(t)[:, None]
+    out = np.empty_like(f)
+    d1, d2 = dx[:-1], dx[1:]
+    out[1:-1] = (-d2 / (d1 * (d1 + d2)) * f[:-2] + (d2 - d1) / (d1 * d2) * f[1:-1]
+                 + d1 / (d2 * (d1 + d2)) * f[2:])
+    d1, d2 = dx[0], dx[1]
+    out[0] = (-(2.0 * d1 + d2) / (d1 * (d1 + d2)) * f[0] + (d1 + d2) / (d1 * d2) * f[1]
+              - d1 / (d2 * (d1 + d2)) * f[2])
+    d1, d2 = dx[-2], dx[-1]
+    out[-1] = (d2 / (d1 * (d1 + d2)) * f[-3] - (d2 + d1) / (d1 * d2) * f[-2]
+               + (2.0 * d2 + d1) / (d2 * (d1 + d2)) * f[-1])
+    return out
+
+
 def _finite_difference(t: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if len(t) < 2:
         return np.zeros_like(poses), np.zeros_like(poses)
-    order = 2 if len(t) >= 3 else 1
-    vel = np.gradient(poses, t, axis=0, edge_order=order)
-    acc = np.gradient(vel, t, axis=0, edge_order=order)
-    return vel, acc
+    vel = _gradient(t, poses)
+    return vel, _gradient(t, vel)
 
 
 def validate_samples(
