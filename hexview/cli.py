@@ -13,7 +13,8 @@ from hexview.geometry import GeometryError
 __all__ = ["COMMANDS", "UserError", "build_parser", "main"]
 
 #: Subcommands in the order ``hexview --help`` lists them.
-COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle", "diagnose")
+COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle", "diagnose",
+            "convert")
 
 
 def build_parser() -> argparse.ArgumentParser:

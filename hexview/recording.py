@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -31,6 +31,7 @@ __all__ = [
     "Recording",
     "RecordingError",
     "RecordingWriter",
+    "convert_recording",
     "is_parquet",
     "iter_chunks",
     "read_recording",
@@ -515,6 +516,38 @@ def recording_info(path: str | Path) -> tuple[dict[str, str], list[str], int | N
     from hexview._recording_io import recording_info as _info
 
     return _info(path)
+
+
+def convert_recording(src: str | Path, dst: str | Path, *, digits: int | None = 12,
+                      chunk_rows: int = 65_536,
+                      progress: Callable[[int, int | None], None] | None = None) -> int:
+    """Convert a recording between CSV and Parquet (by the extensions), chunk by chunk.
+
+    Columns, their order and the metadata are kept. ``digits``: significant digits of the
+    numbers in a CSV output (None: the shortest text that reads back exactly).
+    ``progress(rows_done, rows_total or None)`` is called after each chunk.
+
+    Returns
+    -------
+    int
+        Rows written.
+    """
+    src, dst = Path(src), Path(dst)
+    if src.resolve() == dst.resolve():
+        raise RecordingError(f"{src}: input and output are the same file")
+    metadata, columns, total = recording_info(src)
+    text = [c for c in columns if c in TEXT_COLUMNS]
+    n = 0
+    with RecordingWriter(dst, columns, metadata) as w:
+        for chunk in iter_chunks(src, chunk_rows=chunk_rows):
+            if text or is_parquet(dst):
+                w.write_columns(chunk)
+            else:
+                w.write_block(np.column_stack([chunk[c] for c in columns]), digits=digits)
+            n += len(chunk[columns[0]])
+            if progress is not None:
+                progress(n, total)
+    return n
 
 
 def write_recording(

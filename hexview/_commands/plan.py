@@ -44,7 +44,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--leg-acceleration", type=float, default=500.0, metavar="MM_S2",
                    help="leg acceleration limit checked, mm/s² (default 500)")
     p.add_argument("--out", type=Path, metavar="TRAJ.csv",
-                   help="trajectory recording CSV (default: WAYPOINTS.traj.csv beside the input)")
+                   help="trajectory recording, .csv or .parquet (default: WAYPOINTS.traj.csv "
+                   "beside the input)")
     p.add_argument("--json", type=Path, metavar="REPORT.json",
                    help="write the validation report as JSON ('-' for stdout)")
     p.set_defaults(func=run)
@@ -57,14 +58,14 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from hexview._commands.common import UserError
+    from hexview._commands.progress import progress
     from hexview.trajectory import (
         MotionLimits,
         ValidationLimits,
         WaypointError,
-        certify,
         load_waypoints_csv,
-        plan,
-        save_trajectory_csv,
+        plan_chain,
+        plan_to_file,
     )
 
     geom = geometry_from_args(args)
@@ -87,18 +88,18 @@ def run(args: argparse.Namespace) -> int:
     if args.pass_through:
         through[:] = True
     try:
-        traj = plan(waypoints, limits, rate_hz=args.rate, pass_through=through,
-                    dwell_s=args.dwell, source=str(args.waypoints))
+        chain = plan_chain(waypoints, limits, rate_hz=args.rate, pass_through=through,
+                           dwell_s=args.dwell)
     except ValueError as exc:
         raise UserError(f"{args.waypoints}: {exc}") from None
-    vt = certify(geom, traj, vlimits)
-    rep = vt.report
     out = args.out or args.waypoints.with_suffix(".traj.csv")
-    save_trajectory_csv(out, vt)
+    # sampled, validated and written chunk by chunk: memory does not grow with the duration
+    with progress(f"planning {chain.duration:.0f} s") as update:
+        rep = plan_to_file(geom, chain, out, vlimits, progress=update)
     report = rep.to_json()
     report.update({"waypoints": str(args.waypoints), "n_waypoints": int(len(waypoints)),
-                   "trajectory": str(out), "rate_hz": traj.rate_hz,
-                   "waypoint_times": [float(x) for x in traj.waypoint_times],
+                   "trajectory": str(out), "rate_hz": chain.rate_hz,
+                   "waypoint_times": [float(x) for x in chain.waypoint_indices / chain.rate_hz],
                    "geometry": geom.name, "motion_limits": limits.to_json()})
     if args.json is not None:
         text = json.dumps(report, indent=2) + "\n"

@@ -19,11 +19,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "hexview's validation is simulated. The recording gets t, cmd_*, cmd_L*, meas_L*, ext_* "
         "and metadata, written incrementally; the effects (ground truth) go to --truth only.",
     )
-    p.add_argument("trajectory", type=Path, metavar="TRAJ.csv", help="trajectory CSV")
+    p.add_argument("trajectory", type=Path, metavar="TRAJ.csv",
+                   help="trajectory recording (.csv or .parquet)")
     add_geometry_options(p, stroke=False)
     p.add_argument("--effects", type=Path, metavar="FILE.toml", help="effects of the real machine")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--out", type=Path, required=True, metavar="REC.csv", help="recording to write")
+    p.add_argument("--out", type=Path, required=True, metavar="REC.csv",
+                   help="recording to write (.csv or .parquet)")
     p.add_argument("--truth", type=Path, metavar="FILE",
                    help="also write the simulated effects (ground truth) to this effects TOML")
     p.add_argument("--payload-kg", type=float, default=0.0, metavar="KG")
@@ -39,23 +41,41 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _time_span(path: Path):
+    """First and last sample time of a trajectory recording (reads only the t column)."""
+    import numpy as np
+
+    from hexview.recording import iter_chunks
+
+    first = last = None
+    for c in iter_chunks(path, ["t"]):
+        if len(c["t"]):
+            first = c["t"][0] if first is None else first
+            last = c["t"][-1]
+    return np.array([first, last])
+
+
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from hexview._commands.common import UserError
+    from hexview._commands.progress import progress
     from hexview.effects_file import EffectsFileError, load_effects, save_effects
     from hexview.recording import RecordingError
     from hexview.sim import DEFAULT_EXT_NOISE, record_tracking
     from hexview.sim.physics import parse_effects
+    from hexview.sim.simulate import OffGridError
 
     geom = geometry_from_args(args)
-    try:
-        from hexview.trajectory import load_trajectory_csv, validate
-    except ImportError as exc:  # pragma: no cover - the trajectory module is part of hexview
-        raise UserError(f"trajectory validation unavailable: {exc}") from None
-    try:
-        traj = load_trajectory_csv(args.trajectory)
+    from hexview.recording import CMD_POSE, iter_chunks
+    from hexview.trajectory import validate_file
+
+    try:  # chunk by chunk: memory does not grow with the trajectory's duration
+        with progress("validating") as update:
+            report = validate_file(geom, args.trajectory, progress=update)
+        t_ends = _time_span(args.trajectory)
     except (RecordingError, ValueError) as exc:
         raise UserError(str(exc)) from None
-    report = validate(geom, traj)
     if not report.feasible:
         raise UserError(f"{args.trajectory}: trajectory fails validation, not simulated: "
                         f"{report.summary()}")
@@ -84,14 +104,26 @@ def run(args: argparse.Namespace) -> int:
         from hexview.geometry import default_geometry_path
 
         geometry_path = default_geometry_path()
-    record_tracking(args.out, geom, traj.t, traj.poses, effects, seed=args.seed,
-                    payload_kg=args.payload_kg, payload_com_mm=com, ext=args.ext_every > 0,
-                    ext_every=max(1, args.ext_every), ext_noise=noise, dwell_s=args.dwell,
-                    geometry_path=geometry_path, paced=args.paced)
+    options = dict(seed=args.seed, payload_kg=args.payload_kg, payload_com_mm=com,
+                   ext=args.ext_every > 0, ext_every=max(1, args.ext_every), ext_noise=noise,
+                   dwell_s=args.dwell, geometry_path=geometry_path, paced=args.paced)
+    span = float(t_ends[1] - t_ends[0])
+    with progress(f"simulating {span + args.dwell:.0f} s") as update:
+        try:
+            chunks = ((c["t"], np.column_stack([c[k] for k in CMD_POSE]))
+                      for c in iter_chunks(args.trajectory, ["t", *CMD_POSE]))
+            record_tracking(args.out, geom, t_ends, None, effects, chunks=chunks,
+                            progress=update, **options)
+        except OffGridError:  # not on the 2 kHz servo grid: resample it in memory
+            from hexview.trajectory import load_trajectory_csv
+
+            traj = load_trajectory_csv(args.trajectory)
+            record_tracking(args.out, geom, traj.t, traj.poses, effects, progress=update,
+                            **options)
     if args.truth:
         save_effects(effects, args.truth, comment=f"ground truth of {args.out.name} "
                      f"(seed {args.seed}, payload {args.payload_kg:g} kg)")
-    n = int(round((traj.t[-1] - traj.t[0] + args.dwell) * 2000)) + 1
-    print(f"wrote {args.out}: {n} samples, {traj.t[-1] - traj.t[0] + args.dwell:.3f} s simulated"
+    n = int(round((span + args.dwell) * 2000)) + 1
+    print(f"wrote {args.out}: {n} samples, {span + args.dwell:.3f} s simulated"
           f", {len(effects)} effect(s)" + (f"; truth → {args.truth}" if args.truth else ""))
     return 0

@@ -30,6 +30,7 @@ __all__ = [
     "DEFAULT_EXT_NOISE",
     "SimResult",
     "iter_tracking",
+    "on_grid_blocks",
     "pose_move",
     "record_tracking",
     "resample",
@@ -192,18 +193,36 @@ def iter_tracking(
     ``ext_every = k`` computes the external pose on every k-th sample only (NaN elsewhere).
     """
     s = setup or _Setup(geom, effects, seed, servo, payload_com_mm, ext_noise)
-    rate = s.servo.rate_hz
-    tt, pp = resample(t, poses, rate)
-    if dwell_s > 0:
-        extra = int(round(dwell_s * rate))
-        tt = np.concatenate([tt, tt[-1] + np.arange(1, extra + 1) / rate])
-        pp = np.concatenate([pp, np.repeat(pp[-1:], extra, axis=0)])
-    cmd_all = leg_lengths(s.ctrl_geom, pp)
-    s.sim.reset(cmd_all[0])
-    fk_seed = pp[0]
-    for k0 in range(0, len(tt), block_rows):
-        sl = slice(k0, k0 + block_rows)
-        tb, pb, cb = tt[sl], pp[sl], cmd_all[sl]
+    tt, pp = resample(t, poses, s.servo.rate_hz)
+    blocks = ((tt[k:k + block_rows], pp[k:k + block_rows]) for k in range(0, len(tt), block_rows))
+    yield from _simulate_blocks(s, _with_dwell(blocks, dwell_s, s.servo.rate_hz, block_rows),
+                                payload_kg, ext, ext_every)
+
+
+def _with_dwell(blocks: Iterable[tuple[np.ndarray, np.ndarray]], dwell_s: float, rate: float,
+                block_rows: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The blocks, then ``dwell_s`` more of the last pose (in blocks of ``block_rows``)."""
+    last = None
+    for tb, pb in blocks:
+        if len(tb):
+            last = tb[-1], pb[-1]
+            yield tb, pb
+    extra = int(round(dwell_s * rate)) if last is not None and dwell_s > 0 else 0
+    for k in range(0, extra, block_rows):
+        m = min(block_rows, extra - k)
+        yield last[0] + np.arange(k + 1, k + m + 1) / rate, np.repeat(last[1][None], m, axis=0)
+
+
+def _simulate_blocks(s: _Setup, blocks: Iterable[tuple[np.ndarray, np.ndarray]],
+                     payload_kg: float, ext: bool, ext_every: int
+                     ) -> Iterator[dict[str, np.ndarray]]:
+    """The streaming core: servo, real legs and (every ``ext_every``-th sample) the external
+    pose of consecutive commanded blocks on the servo grid; state carries across blocks."""
+    k0 = 0
+    for tb, pb in blocks:
+        cb = leg_lengths(s.ctrl_geom, pb)
+        if k0 == 0:
+            s.sim.reset(cb[0])
         meas = s.sim.step(cb)
         n = len(tb)
         payload = np.full(n, float(payload_kg))
@@ -213,10 +232,41 @@ def iter_tracking(
             idx = np.arange(n)[(np.arange(k0, k0 + n) % max(1, ext_every)) == 0]
             lr, rp = s.real(s.sim.last_leg[idx], tb[idx], pb[idx], payload[idx])
             real_legs[idx], real_pose[idx] = lr, rp
-            fk_seed = rp[-1] if len(rp) and np.isfinite(rp[-1]).all() else fk_seed
+        k0 += n
         yield {"t": tb, "cmd_pose": pb, "cmd_legs": cb, "meas_legs": meas,
                "ext_pose": s.noisy(real_pose), "real_pose": real_pose, "real_legs": real_legs,
                "payload_kg": payload}
+
+
+class OffGridError(ValueError):
+    """A trajectory's samples are not on the servo grid (it must be resampled first)."""
+
+
+def on_grid_blocks(chunks: Iterable[tuple[np.ndarray, np.ndarray]], rate_hz: float,
+                   block_rows: int = 2000) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Re-cut ``(t, poses)`` chunks of a trajectory into blocks, checking that the samples lie
+    on the servo grid ``t0 + k / rate_hz`` (to 1e-9 s), as :func:`resample` would leave them.
+
+    Raises
+    ------
+    OffGridError
+        At the first sample off the grid (resample the trajectory in memory instead).
+    """
+    t0 = None
+    k = 0
+    for t, poses in chunks:
+        t = np.asarray(t, float)
+        if t0 is None and len(t):
+            t0 = float(t[0])
+        grid = t0 + np.arange(k, k + len(t)) / rate_hz
+        off = np.abs(t - grid) > 1e-9
+        if off.any():
+            j = int(np.argmax(off))
+            raise OffGridError(f"sample {k + j} (t = {t[j]:g} s) is not on the {rate_hz:g} Hz "
+                               "servo grid")
+        for a in range(0, len(t), block_rows):
+            yield grid[a:a + block_rows], np.asarray(poses[a:a + block_rows], float)
+        k += len(t)
 
 
 def _collect(blocks: Iterable[dict[str, np.ndarray]], metadata: dict) -> SimResult:
@@ -299,26 +349,39 @@ def record_tracking(
     paced: bool = False,
     block_rows: int = 2000,
     progress: Callable[[float, float], None] | None = None,
+    chunks: Iterable[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Path:
     """Simulate and write a ``tracking`` recording incrementally (flush + fsync per block).
 
     Parameters as :func:`simulate_tracking`, plus: ``geometry_path`` (written to the metadata
-    relative to the CSV), ``paced`` (run in wall time: each block is released no earlier than
-    its simulated time), ``block_rows`` (rows per flushed block) and ``progress(done_s,
-    total_s)``, called after each block.
+    relative to the recording), ``paced`` (run in wall time: each block is released no
+    earlier than its simulated time), ``block_rows`` (rows per flushed block; a Parquet
+    recording is made durable per row group) and ``progress(done_s, total_s)``, called after
+    each block. With ``chunks`` (an iterable of ``(t, poses)`` pieces of the trajectory on
+    the servo grid, e.g. read with :func:`hexview.recording.iter_chunks`) the trajectory is
+    simulated piece by piece and ``t`` needs only its first and last sample; the output is
+    the same as for the whole arrays.
     """
     path = Path(path)
     s = _Setup(geom, effects, seed, servo, payload_com_mm, ext_noise)
     meta = _write_meta(s.metadata("tracking", payload_kg), geometry_path, path)
-    t = np.asarray(t, dtype=float)
-    total = float(t[-1] - t[0]) + dwell_s
+    if chunks is None:
+        t = np.asarray(t, dtype=float)
+        t_first, total = float(t[0]), float(t[-1] - t[0]) + dwell_s
+        blocks = iter_tracking(geom, t, poses, seed=seed, payload_kg=payload_kg, ext=ext,
+                               ext_every=ext_every, dwell_s=dwell_s, block_rows=block_rows,
+                               setup=s)
+    else:  # a long trajectory read chunk by chunk: memory independent of its length
+        t_first, total = float(t[0]), float(t[-1] - t[0]) + dwell_s
+        rate = s.servo.rate_hz
+        blocks = _simulate_blocks(
+            s, _with_dwell(on_grid_blocks(chunks, rate, block_rows), dwell_s, rate, block_rows),
+            payload_kg, ext, ext_every)
     t0_wall = time.monotonic()
     with RecordingWriter(path, COLUMNS, meta, block_rows=block_rows) as w:
-        for blk in iter_tracking(geom, t, poses, seed=seed, payload_kg=payload_kg, ext=ext,
-                                 ext_every=ext_every, dwell_s=dwell_s, block_rows=block_rows,
-                                 setup=s):
+        for blk in blocks:
             _write_block(w, _format_block(blk))
-            done = float(blk["t"][-1] - t[0])
+            done = float(blk["t"][-1] - t_first)
             if paced:
                 delay = done - (time.monotonic() - t0_wall)
                 if delay > 0:

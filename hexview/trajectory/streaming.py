@@ -280,10 +280,24 @@ def _emit(path, held: np.ndarray, ctx: int, first: int, has_cmd: bool, final: bo
 
 
 def validate_file(geom: Geometry, path: str | Path, limits: ValidationLimits | None = None,
-                  chunk_rows: int = CHUNK_ROWS) -> ValidationReport:
-    """Validate a trajectory recording chunk by chunk (bounded memory)."""
+                  chunk_rows: int = CHUNK_ROWS, progress: Progress | None = None
+                  ) -> ValidationReport:
+    """Validate a trajectory recording chunk by chunk (bounded memory).
+
+    ``progress(done, total)`` is called after each chunk (``total`` is the row count for
+    Parquet, an estimate from the bytes read for CSV)."""
+    from hexview.recording import recording_info
+
     limits = limits or ValidationLimits()
-    reports = (r for r, _ in validate_chunks(geom, iter_trajectory_chunks(path, chunk_rows),
-                                             limits))
-    return merged_report(reports, limits)
+    total = recording_info(path)[2]
+
+    def reports():
+        done = 0
+        for r, ch in validate_chunks(geom, iter_trajectory_chunks(path, chunk_rows), limits):
+            done += len(ch[0])
+            if progress is not None:
+                progress(done, total or max(done, 1))
+            yield r
+
+    return merged_report(reports(), limits)
 
