@@ -136,13 +136,23 @@ class ParquetAppender:
             fields.append([5, LIST, (STRUCT, self._kv)])
         fields += [f for f in self._head if f[0] > 4]
         footer = encode_struct(fields)
+        self._kv_pending = False
         self._file.write(body + footer + len(footer).to_bytes(4, "little") + MAGIC)
         self._pos += len(body) + len(footer) + 4 + len(MAGIC)
         self._file.flush()
         os.fsync(self._file.fileno())
 
+    def set_metadata(self, metadata: Mapping[str, object]) -> None:
+        """Replace the key-value metadata of the next footers (e.g. a verdict known only at
+        the end; a killed writer's file keeps the metadata of its last complete footer)."""
+        self._kv = [[[1, BINARY, str(k).encode()], [2, BINARY, str(v).encode()]]
+                    for k, v in metadata.items()]
+        self._kv_pending = True
+
     def close(self) -> None:
         if self._file is not None:
+            if self._kv_pending:
+                self._write(b"")  # a last footer with the new metadata
             self._file.close()
             self._file = None
 

@@ -128,6 +128,11 @@ class ParquetRecordingWriter(RecordingWriter):
         if full < n:
             self._parts, self._buffered = [{c: v[full:] for c, v in data.items()}], n - full
 
+    def set_metadata(self, metadata: Mapping[str, object]) -> None:
+        """Replace the metadata; the file gets it with the next row group (or at close)."""
+        self._check_open()
+        self._sink.set_metadata({"writer": "hexview.recording", **metadata})
+
     def close(self) -> None:
         if self._sink is not None:
             self.flush(force=True)

@@ -47,7 +47,8 @@ def test_plan_to_file_equals_plan_certify_save(tmp_path, suffix, leg_velocity):
                        progress=lambda d, n: calls.append((d, n)))
     _same_report(rep, vt.report)
     assert leg_velocity == 10.0 or len(rep.intervals) > 2
-    assert calls[-1] == (2 * chain.samples, 2 * chain.samples)
+    total = chain.samples * (2 if suffix == ".csv" else 1)  # CSV: validate, then write
+    assert calls[-1] == (total, total)
     a, b = read_recording(ref), read_recording(out)
     assert a.metadata == b.metadata and a.columns == b.columns
     for c in a.columns:

@@ -105,10 +105,10 @@ class PlannedChain:
     def evaluate(self, lo: int, hi: int) -> tuple[np.ndarray, ...]:
         """Poses, velocities, accelerations, jerks ``(hi - lo, 6)`` of samples lo … hi − 1
         (the waypoint samples exactly on their waypoints)."""
-        from hexview._trajectory.profile import evaluate_tables
+        from hexview._trajectory.sample import evaluate_sorted
 
         t = np.arange(lo, hi) / self.rate_hz
-        pos, vel, acc, jerk = evaluate_tables(self.tables, t)
+        pos, vel, acc, jerk = evaluate_sorted(self.tables, t)
         idx = self.waypoint_indices
         inside = (idx >= lo) & (idx < hi)
         if inside.any():

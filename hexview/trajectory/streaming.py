@@ -153,9 +153,11 @@ def plan_to_file(geom: Geometry, chain: PlannedChain, path: str | Path,
                  ) -> ValidationReport:
     """Validate a planned trajectory and write it as a trajectory recording, chunk by chunk.
 
-    Two passes over the samples (validate, then sample again and write), so the file's
-    metadata carries the verdict (``feasible``, ``first_violation``) as
-    :func:`save_trajectory_csv` writes it. Memory does not depend on the trajectory's length.
+    The file's metadata carries the verdict (``feasible``, ``first_violation``) as
+    :func:`save_trajectory_csv` writes it: a Parquet file gets it in its last footer (one
+    pass; until then, and in the file of a killed run, ``feasible: false``), a CSV, whose
+    metadata comes first, takes two passes (validate, then sample again and write). Memory
+    does not depend on the trajectory's length.
 
     Parameters
     ----------
@@ -169,7 +171,7 @@ def plan_to_file(geom: Geometry, chain: PlannedChain, path: str | Path,
         Extra metadata lines.
     chunk_rows : int
     progress : callable(done, total), optional
-        Called after each chunk of each pass with samples done out of ``2 * samples``.
+        Called after each chunk with the samples done (out of ``2 * samples`` for a CSV).
 
     Returns
     -------
@@ -182,32 +184,50 @@ def plan_to_file(geom: Geometry, chain: PlannedChain, path: str | Path,
 
     limits = limits or ValidationLimits()
     n = chain.samples
-
-    def half(offset: int) -> Progress | None:
-        return None if progress is None else (lambda d, _t: progress(offset + d, 2 * n))
-
-    rep = merged_report((r for r, _ in validate_chunks(
-        geom, _planned_chunks(chain, chunk_rows, half(0)), limits)), limits)
     path = Path(path)
-    meta = trajectory_metadata(path, geom, geometry_fingerprint(geom), rep, chain.rate_hz,
-                               chain.limits, metadata)
+    parquet = is_parquet(path)
+
+    def meta_for(rep: ValidationReport) -> dict:
+        return trajectory_metadata(path, geom, geometry_fingerprint(geom), rep, chain.rate_hz,
+                                   chain.limits, metadata)
+
+    def part(offset: int, total: int) -> Progress | None:
+        return None if progress is None else (lambda d, _t: progress(offset + d, total))
+
     cols = ["t", *CMD_POSE, *CMD_LEGS, "waypoint"]
     wp = chain.waypoint_indices
-    csv = not is_parquet(path)
+    if not parquet:  # CSV metadata comes first: validate in a first pass
+        rep = merged_report((r for r, _ in validate_chunks(
+            geom, _planned_chunks(chain, chunk_rows, part(0, 2 * n)), limits)), limits)
+        meta, chunks = meta_for(rep), _planned_chunks(chain, chunk_rows, part(n, 2 * n))
+    else:  # one pass; the verdict goes into the last footer
+        meta = meta_for(_PENDING)
+        chunks = _planned_chunks(chain, chunk_rows, part(0, n))
+    merger = _ReportMerger(limits)
     with RecordingWriter(path, cols, meta, block_rows=chunk_rows) as w:
-        for part, ch in validate_chunks(geom, _planned_chunks(chain, chunk_rows, half(n)),
-                                        limits, keep_legs=True):
+        for rep_part, ch in validate_chunks(geom, chunks, limits, keep_legs=True):
+            merger.add(rep_part)
             t, pos, lo = ch[0], ch[1], ch[5]
             wcol = np.full(len(t), np.nan)
             inside = (wp >= lo) & (wp < lo + len(t))
             wcol[wp[inside] - lo] = np.flatnonzero(inside) + 1
             # the validation's own leg lengths, as save_trajectory_csv writes them
-            block = np.column_stack([t, pos, part.leg_lengths, wcol])
-            if csv:
-                w.write_block(block, digits=None)  # shortest exact repr, as save_trajectory_csv
-            else:
-                w.write_block(block)
+            block = np.column_stack([t, pos, rep_part.leg_lengths, wcol])
+            w.write_block(block, digits=None)  # CSV: the shortest exact text
+        rep = merger.report()
+        if parquet:
+            w.set_metadata(meta_for(rep))
     return rep
+
+
+class _Pending:
+    """Stands in for the report in the metadata written before the verdict is known."""
+
+    feasible = False
+    first_violation = None
+
+
+_PENDING = _Pending()
 
 
 def iter_trajectory_chunks(path: str | Path, chunk_rows: int = CHUNK_ROWS
