@@ -214,3 +214,20 @@ def test_csv_chunked_reader_drops_the_partial_line_of_a_killed_writer(tmp_path):
     assert rec.truncated and len(rec) == 299
     got = np.concatenate([c["t"] for c in iter_chunks(cut, columns=["t"])])
     np.testing.assert_array_equal(got, rec.t)
+
+
+def test_pandas_polars_duckdb_read_a_recording_as_is(tmp_path):
+    """Only where those (optional, not hexview dependencies) are installed."""
+    data = _data(3000)
+    path = tmp_path / "r.parquet"
+    with RecordingWriter(path, COLS, {"kind": "tracking"}, group_rows=1000) as w:
+        w.write_block(np.column_stack([data[c] for c in COLS]))  # 3 groups, dead footers
+    pd = pytest.importorskip("pandas")
+    df = pd.read_parquet(path)
+    assert list(df.columns) == COLS and df["ext_x"].isna().sum() == 2700
+    _close(df["meas_L4"].to_numpy(), data["meas_L4"])
+    pl = pytest.importorskip("polars")
+    assert pl.read_parquet(path)["ext_x"].null_count() == 2700
+    duckdb = pytest.importorskip("duckdb")
+    n, n_ext = duckdb.sql(f"SELECT count(*), count(ext_x) FROM '{path}'").fetchone()
+    assert (n, n_ext) == (3000, 300)
