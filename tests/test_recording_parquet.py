@@ -229,5 +229,5 @@ def test_pandas_polars_duckdb_read_a_recording_as_is(tmp_path):
     pl = pytest.importorskip("polars")
     assert pl.read_parquet(path)["ext_x"].null_count() == 2700
     duckdb = pytest.importorskip("duckdb")
-    n, n_ext = duckdb.sql(f"SELECT count(*), count(ext_x) FROM '{path}'").fetchone()
+    [(n, n_ext)] = duckdb.sql(f"SELECT count(*), count(ext_x) FROM '{path}'").fetchall()
     assert (n, n_ext) == (3000, 300)
