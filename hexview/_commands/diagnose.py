@@ -14,7 +14,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "the noise floor, locate where the residual is above it, fit candidate physical "
         "effects, keep only those that are significant, and report the fit before and after.",
     )
-    p.add_argument("recording", type=Path, metavar="RECORDING.csv")
+    p.add_argument("recording", type=Path, metavar="RECORDING.csv",
+                   help="recording, .csv or .parquet")
     p.add_argument("--geometry", type=Path, metavar="FILE",
                    help="nominal geometry TOML (default: the recording's 'geometry' metadata, "
                    "else the bundled default)")
@@ -33,12 +34,14 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from hexview._commands.common import UserError
+    from hexview._commands.progress import spinner
     from hexview.diagnose import DiagnoseError, diagnose, write_report
     from hexview.effects_file import EffectsFileError
     from hexview.recording import RecordingError
 
     try:
-        d = diagnose(args.recording, args.geometry, margin=args.margin)
+        with spinner(f"diagnosing {args.recording.name}"):
+            d = diagnose(args.recording, args.geometry, margin=args.margin)
     except (RecordingError, DiagnoseError, EffectsFileError) as exc:
         raise UserError(str(exc)) from None
     if args.report:

@@ -42,7 +42,8 @@ def progress(description: str, *, enabled: bool | None = None, delay_s: float = 
 
             bar = Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
                            TimeElapsedColumn(), TimeRemainingColumn(),
-                           console=Console(file=sys.stderr), transient=True)
+                           console=Console(file=sys.stderr, force_terminal=True),
+                           transient=True)
             bar.start()
             state["bar"], state["task"] = bar, bar.add_task(description, total=total)
         bar.update(state["task"], completed=done, total=total)
@@ -52,3 +53,39 @@ def progress(description: str, *, enabled: bool | None = None, delay_s: float = 
     finally:
         if "bar" in state:
             state["bar"].stop()
+
+
+@contextmanager
+def spinner(description: str, *, enabled: bool | None = None,
+            delay_s: float = DELAY_S) -> Iterator[None]:
+    """A spinner with the elapsed time for a step of unknown length (stderr, terminal only),
+    started once the step has run ``delay_s``."""
+    import threading
+
+    show = sys.stderr.isatty() if enabled is None else enabled
+    state: dict = {}
+    lock = threading.Lock()
+
+    def start() -> None:
+        from rich.console import Console
+
+        with lock:
+            if state.get("done"):
+                return
+            status = Console(file=sys.stderr, force_terminal=True).status(f"{description} …")
+            status.start()
+            state["status"] = status
+
+    timer = threading.Timer(delay_s, start) if show else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()
+    try:
+        yield
+    finally:
+        if timer is not None:
+            timer.cancel()
+        with lock:
+            state["done"] = True
+            if "status" in state:
+                state["status"].stop()
