@@ -200,18 +200,26 @@ def _read_chunked(path: Path, columns: Iterable[str] | None,
                   rows: slice | tuple[int, int] | None) -> Recording:
     from hexview import _recording_io as rio
 
-    metadata, names, _ = rio.recording_info(path)
+    metadata, names, n_rows = rio.recording_info(path)
     want = names if columns is None else list(columns)
-    parts: dict[str, list[np.ndarray]] = {c: [] for c in want}
-    for chunk in rio.iter_chunks(path, want, rows):
-        for c in want:
-            parts[c].append(chunk[c])
-    data = {}
-    for c in want:
-        if parts[c]:
-            data[c] = np.concatenate(parts[c])
-        else:
-            data[c] = np.zeros(0, dtype=object if c in TEXT_COLUMNS else float)
+    if n_rows is not None:  # Parquet: fill preallocated arrays (no second copy at the end)
+        start, stop = rio._row_range(rows)
+        n = max(0, int(min(stop, n_rows)) - start)
+        data = {c: np.empty(n, dtype=object if c in TEXT_COLUMNS else float) for c in want}
+        k = 0
+        for chunk in rio.iter_chunks(path, want, rows):
+            m = len(chunk[want[0]]) if want else 0
+            for c in want:
+                data[c][k:k + m] = chunk[c]
+            k += m
+        data = {c: v[:k] for c, v in data.items()}
+    else:
+        parts: dict[str, list[np.ndarray]] = {c: [] for c in want}
+        for chunk in rio.iter_chunks(path, want, rows):
+            for c in want:
+                parts[c].append(chunk[c])
+        data = {c: np.concatenate(parts[c]) if parts[c] else
+                np.zeros(0, dtype=object if c in TEXT_COLUMNS else float) for c in want}
     truncated = rio.parquet_truncated(path) if is_parquet(path) else rio.csv_truncated(path)
     rec = Recording(metadata=metadata, columns=want, data=data, path=path, truncated=truncated)
     first = 0 if rows is None else (rows.start or 0) if isinstance(rows, slice) else rows[0]
