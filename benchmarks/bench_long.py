@@ -95,6 +95,8 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--out", type=Path, help="keep the files here (default: a temp dir)")
     ap.add_argument("--skip-diagnose", action="store_true")
+    ap.add_argument("--skip-convert", action="store_true",
+                    help="do not write the CSV copy (no size comparison)")
     ap.add_argument("--diagnose-cap-gb", type=float, default=6.0)
     ap.add_argument("--diagnose-timeout", type=float, default=900.0)
     ap.add_argument("--json", type=Path, help="write the results as JSON")
@@ -115,8 +117,10 @@ def main() -> None:
             ("simulate", ["simulate", str(d / "traj.parquet"), "--effects",
                           str(d / "effects.toml"), "--ext-every", "10", "--seed", "1",
                           "--out", str(d / "rec.parquet")], {}),
-            ("convert to CSV", ["convert", str(d / "rec.parquet"), str(d / "rec.csv")], {}),
         ]
+        if not args.skip_convert:
+            steps.append(("convert to CSV", ["convert", str(d / "rec.parquet"),
+                                             str(d / "rec.csv")], {}))
         if not args.skip_diagnose:
             steps.append(("diagnose", ["diagnose", str(d / "rec.parquet"), "--json",
                                        str(d / "diag.json")],
