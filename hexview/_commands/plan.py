@@ -56,7 +56,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="no time scaling: plan with the axis limits and fail (exit 1) when a "
                    "leg limit is exceeded")
     p.add_argument("--out", type=Path, metavar="TRAJ.csv",
-                   help="trajectory recording CSV (default: WAYPOINTS.traj.csv beside the input)")
+                   help="trajectory recording, .csv or .parquet (default: WAYPOINTS.traj.csv "
+                   "beside the input)")
     p.add_argument("--json", type=Path, metavar="REPORT.json",
                    help="write the validation report as JSON ('-' for stdout)")
     p.set_defaults(func=run)
@@ -69,15 +70,19 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from hexview._commands.common import UserError
+    from hexview._commands.progress import progress
     from hexview.trajectory import (
         MotionLimits,
+        ScaledPlan,
         ValidationLimits,
         WaypointError,
         certify,
         load_waypoints_csv,
         plan,
-        plan_within_leg_limits,
+        plan_chain,
+        plan_to_file,
         save_trajectory_csv,
+        scale_segments,
     )
 
     geom = geometry_from_args(args)
@@ -101,27 +106,36 @@ def run(args: argparse.Namespace) -> int:
         through[:] = True
     if not (np.isfinite(args.leg_jerk) and args.leg_jerk > 0):
         raise UserError(f"--leg-jerk must be a positive number, got {args.leg_jerk:g}")
-    opts = dict(rate_hz=args.rate, pass_through=through, dwell_s=args.dwell,
-                source=str(args.waypoints))
+    opts = dict(rate_hz=args.rate, pass_through=through, dwell_s=args.dwell)
     scaled = None
     try:
-        if args.strict:
-            traj = plan(waypoints, limits, **opts)
-        else:
-            scaled = plan_within_leg_limits(geom, waypoints, limits, vlimits, args.leg_jerk,
-                                            **opts)
-            traj = scaled.trajectory
+        scales = None
+        if not args.strict:  # segment by segment: memory does not grow with the duration
+            with progress("time-scaling for the leg limits") as _:
+                scales, segs, passes = scale_segments(geom, waypoints, limits, vlimits,
+                                                      args.leg_jerk, **opts)
+            scaled = ScaledPlan(None, None, segs, float(args.leg_jerk), passes)
+        chain = plan_chain(waypoints, limits, segment_scales=scales, **opts)
     except ValueError as exc:
         raise UserError(f"{args.waypoints}: {exc}") from None
-    vt = certify(geom, traj, vlimits)
-    rep = vt.report
     out = args.out or args.waypoints.with_suffix(".traj.csv")
-    columns = _trigger_columns(args, traj)
-    save_trajectory_csv(out, vt, columns=columns)
+    columns: dict = {}
+    if _wants_triggers(args):
+        # trigger marks need the sampled trajectory (fly scans are short): in memory
+        traj = plan(waypoints, limits, segment_scales=scales, source=str(args.waypoints),
+                    **opts)
+        vt = certify(geom, traj, vlimits)
+        rep = vt.report
+        columns = _trigger_columns(args, traj)
+        save_trajectory_csv(out, vt, columns=columns)
+    else:
+        # sampled, validated and written chunk by chunk: memory does not grow with the duration
+        with progress(f"planning {chain.duration:.0f} s") as update:
+            rep = plan_to_file(geom, chain, out, vlimits, progress=update)
     report = rep.to_json()
     report.update({"waypoints": str(args.waypoints), "n_waypoints": int(len(waypoints)),
-                   "trajectory": str(out), "rate_hz": traj.rate_hz,
-                   "waypoint_times": [float(x) for x in traj.waypoint_times],
+                   "trajectory": str(out), "rate_hz": chain.rate_hz,
+                   "waypoint_times": [float(x) for x in chain.waypoint_indices / chain.rate_hz],
                    "geometry": geom.name, "motion_limits": limits.to_json(),
                    "time_scaling": None if scaled is None else scaled.to_json()})
     if args.json is not None:
@@ -145,6 +159,15 @@ def run(args: argparse.Namespace) -> int:
         if len(rep.intervals) > 10:
             print(f"  … {len(rep.intervals) - 10} more interval(s)")
     return 0 if rep.feasible else 1
+
+
+def _wants_triggers(args: argparse.Namespace) -> bool:
+    from hexview.trajectory.triggers import load_waypoint_triggers
+
+    try:
+        return args.trigger_every is not None or load_waypoint_triggers(args.waypoints) is not None
+    except ValueError:
+        return True  # _trigger_columns reports the error
 
 
 def _trigger_columns(args: argparse.Namespace, traj) -> dict:  # noqa: ANN001

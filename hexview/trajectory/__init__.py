@@ -39,12 +39,14 @@ from hexview.trajectory.csv_io import (
     save_trajectory_csv,
     save_waypoints_csv,
 )
-from hexview.trajectory.planning import plan, trajectory_from_samples
+from hexview.trajectory.planning import PlannedChain, plan, plan_chain, trajectory_from_samples
+from hexview.trajectory.streaming import plan_to_file, validate_file
 from hexview.trajectory.timescale import (
     DEFAULT_LEG_JERK,
     ScaledPlan,
     SegmentScaling,
     plan_within_leg_limits,
+    scale_segments,
 )
 from hexview.trajectory.types import (
     AXES,
@@ -82,6 +84,7 @@ __all__ = [
     "MotionLimits",
     "ScaledPlan",
     "SegmentScaling",
+    "PlannedChain",
     "Trajectory",
     "VALIDATION_CONSTRAINTS",
     "ValidatedTrajectory",
@@ -96,9 +99,13 @@ __all__ = [
     "load_waypoints_csv",
     "plan",
     "plan_within_leg_limits",
+    "scale_segments",
+    "plan_chain",
+    "plan_to_file",
     "save_trajectory_csv",
     "save_waypoints_csv",
     "trajectory_from_samples",
     "validate",
+    "validate_file",
     "validate_samples",
 ]

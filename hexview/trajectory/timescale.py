@@ -138,6 +138,91 @@ def _segment_peaks(traj: Trajectory, rep: ValidationReport) -> tuple[np.ndarray,
     return tuple(out)
 
 
+def _chain_peaks(geometry: Geometry, chain, vlim: ValidationLimits,
+                 chunk: int = 200_000) -> tuple[np.ndarray, ...]:
+    """Per segment of a :class:`PlannedChain`: peak |L̇|, |L̈|, |L⃛|, sampled segment by
+    segment (long ones in chunks), so memory does not grow with the plan's duration."""
+    from hexview.trajectory.validation import validate_samples
+
+    idx = np.asarray(chain.waypoint_indices)
+    n_seg = max(len(idx) - 1, 0)
+    peaks = np.zeros((3, n_seg))
+    for k in range(n_seg):
+        lo, hi = int(idx[k]), int(idx[k + 1]) + 1
+        if hi - lo < 2:
+            continue
+        for a in range(lo, hi - 1, chunk):
+            b = min(hi, a + chunk + 1)
+            pos, vel, acc, _ = chain.evaluate(a, b)
+            t = np.arange(a, b) / chain.rate_hz
+            rep = validate_samples(geometry, t, pos, vel, acc,
+                                   leg_velocity_limit=vlim.leg_velocity,
+                                   leg_acceleration_limit=vlim.leg_acceleration)
+            ldd = rep.leg_accelerations
+            jerk = np.abs(np.gradient(ldd, t, axis=0)).max() if len(t) > 1 else 0.0
+            peaks[0, k] = max(peaks[0, k], float(np.abs(rep.leg_velocities).max()))
+            peaks[1, k] = max(peaks[1, k], float(np.abs(ldd).max()))
+            peaks[2, k] = max(peaks[2, k], float(jerk))
+    return peaks[0], peaks[1], peaks[2]
+
+
+def scale_segments(
+    geometry: Geometry,
+    waypoints: Any,
+    limits: MotionLimits | None = None,
+    leg_limits: ValidationLimits | None = None,
+    leg_jerk: float = DEFAULT_LEG_JERK,
+    *,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    pass_through: bool | Any = False,
+    pass_fraction: float = 0.5,
+    dwell_s: float = 0.0,
+    max_passes: int = 8,
+) -> tuple[np.ndarray, tuple[SegmentScaling, ...], int]:
+    """The per-segment time scales that keep the leg limits, without sampling the whole plan.
+
+    Same algorithm as :func:`plan_within_leg_limits`, on a :class:`PlannedChain` evaluated
+    segment by segment (bounded memory). Returns ``(scales, segments, passes)``; plan with
+    ``plan_chain(…, segment_scales=scales)`` or ``plan(…, segment_scales=scales)``.
+    """
+    from hexview.trajectory.planning import plan_chain
+
+    if not (np.isfinite(leg_jerk) and leg_jerk > 0):
+        raise ValueError(f"leg_jerk must be a positive number, got {leg_jerk!r}")
+    w = _waypoint_array(waypoints)
+    vlim = leg_limits or ValidationLimits()
+    v_max = float(np.min(vlim.leg_velocity))
+    a_max = float(np.min(vlim.leg_acceleration))
+    n_seg = max(w.shape[0] - 1, 0)
+    scales = np.ones(n_seg)
+    opts = dict(rate_hz=rate_hz, pass_through=pass_through, pass_fraction=pass_fraction,
+                dwell_s=dwell_s)
+    chain = plan_chain(w, limits, **opts)
+    base_dur = np.diff(chain.waypoint_indices) / chain.rate_hz
+    binding = [""] * n_seg
+    passes = 0
+    pv = pa = pj = np.zeros(n_seg)
+    for passes in range(1, max_passes + 1):  # noqa: B007 - reported
+        pv, pa, pj = _chain_peaks(geometry, chain, vlim)
+        ratios = np.stack([pv / v_max, np.sqrt(pa / a_max), np.cbrt(pj / leg_jerk)])
+        need = ratios.max(axis=0) if n_seg else np.zeros(0)
+        over = need > 1.0
+        if passes == 1:
+            names = ("leg_velocity", "leg_acceleration", "leg_jerk")
+            binding = [names[int(i)] if o else "" for i, o in zip(ratios.argmax(0), over,
+                                                                 strict=True)]
+        if not over.any() or n_seg == 0:
+            break
+        scales = np.where(over, scales / need * _HEADROOM, scales)
+        chain = plan_chain(w, limits, segment_scales=scales, **opts)
+    dur = np.diff(chain.waypoint_indices) / chain.rate_hz
+    segs = tuple(SegmentScaling(k + 1, float(scales[k]), float(dur[k]), float(base_dur[k]),
+                                float(pv[k]), float(pa[k]), float(pj[k]),
+                                binding[k] if scales[k] < 1 else "")
+                 for k in range(n_seg))
+    return scales, segs, passes
+
+
 def plan_within_leg_limits(
     geometry: Geometry,
     waypoints: Any,
