@@ -42,6 +42,7 @@ CHUNK = 4096
 HUBER_C = 4.03  # sqrt of the 99 % point of χ²(6): a Gaussian row is down-weighted 1 % of the time
 NOISE_ROWS = 6000  # rows used to estimate the metrology noise covariance
 MIN_ROWS = 20  # fewer ext rows: the excess is reported, no effect is fitted
+MIN_GAIN = 0.01  # smallest mean-square gain per observation, in noise variances (as tracking)
 N_PERIODS = 600  # scan grid of the cyclic-error period (look-elsewhere charged)
 
 
@@ -364,8 +365,12 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
             g_h = float(gram.heldout_rss(cols_of(rest)).sum()) - held_all
             sig_h, share = material(g_h, excess_left, infl, margin)
             why = None
+            gain_per_obs = (rss(rest) - rss(sel)) / n_obs
             if d_in < margin:
                 why = f"ΔBIC {-d_in:.3g} is within the margin {margin:g} in the final model"
+            elif gain_per_obs < MIN_GAIN:
+                why = (f"lowers the mean-square whitened residual by {gain_per_obs:.2g} of the "
+                       f"noise variance (< {MIN_GAIN:g}): below any practical size")
             elif not sig_h:
                 why = f"held-out gain {g_h:.3g} (χ² units) is not significant"
             elif share < MIN_SHARE:

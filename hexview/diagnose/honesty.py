@@ -10,6 +10,8 @@ variance inflation of sums under the residual's autocorrelation (``n_eff = n / i
 * **channel gate**: the channel's residual as a whole lies at least :data:`CHANNEL_GATE`
   (2 σ) above its noise floor; otherwise nothing is named (one candidate among dozens can
   pass the other tests by chance, most easily under heavy-tailed noise);
+* **practical size**: it lowers the mean-square whitened residual by at least 1 % of the noise
+  variance (a long recording makes sub-nanometre terms "significant");
 * **material**: it removes a real share of the excess that is left without it,
   ``G_h / (G_h + max(0, X_left)) ≥ MIN_SHARE`` (10 %), where ``X_left = RSS_after − n`` is the
   excess over the noise that remains after every reported term.
