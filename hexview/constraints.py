@@ -1,14 +1,19 @@
-"""Constraint margins per pose and leg: stroke (low/high) and joint inclination (base/platform).
+"""Constraint margins per pose and leg: stroke (low/high), joint inclination (base/platform)
+and, for geometries with collision keys, the collision clearances (:mod:`hexview.collision`).
 
 A margin is positive inside the feasible set and negative outside, in the constraint's own unit
 (mm for stroke, degrees for inclination). To compare constraints of different units, each margin
 is also given *normalised*: stroke margins divided by the stroke, inclination margins divided by
 the inclination limit (both are 1 at the centre of their range for the default joint axes).
+
+Collision margins (mm) are pose-level: the last two columns, present only when the geometry has
+collision keys, repeat the same value on every leg; they are normalised by the stroke.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -24,10 +29,15 @@ __all__ = [
     "evaluate_constraints",
     "feasible",
     "min_normalized_margin",
+    "n_constraints",
 ]
 
-CONSTRAINTS = ("stroke_low", "stroke_high", "base_inclination", "platform_inclination")
-CONSTRAINT_UNITS = ("mm", "mm", "deg", "deg")
+#: Every constraint. Margin arrays have the first four columns always and the last two (the
+#: collision constraints) only for a geometry with collision keys (``geom.collision``).
+CONSTRAINTS = ("stroke_low", "stroke_high", "base_inclination", "platform_inclination",
+               "leg_collision", "body_collision")
+CONSTRAINT_UNITS = ("mm", "mm", "deg", "deg", "mm", "mm")
+N_GEOMETRIC = 4
 _WORDS = {
     "stroke_low": "is shorter than its minimum length",
     "stroke_high": "is longer than its maximum length",
@@ -66,19 +76,46 @@ def _margins_kernel(poses, base, plat, home_z, lmin, lmax, base_axes, plat_axes,
             out[n, i, 3] = max_incl_deg - np.arccos(min(1.0, max(-1.0, cos_p))) / deg
 
 
-def raw_margins(geom: Geometry, poses: np.ndarray) -> np.ndarray:
-    """Margins in their own units, ``(..., 6, 4)`` ordered as :data:`CONSTRAINTS`."""
+def n_constraints(geom: Geometry) -> int:
+    """Columns of the margin arrays for this geometry: 4, or 6 with collision keys."""
+    return N_GEOMETRIC if geom.collision is None else len(CONSTRAINTS)
+
+
+def raw_margins(geom: Geometry, poses: np.ndarray, feasible_only: bool = False) -> np.ndarray:
+    """Margins in their own units, ``(..., 6, K)`` ordered as :data:`CONSTRAINTS`, K = 4, or
+    6 for a geometry with collision keys.
+
+    With ``feasible_only`` a non-negative ``body_collision`` value may be a lower bound (the
+    meshes are measured only as far as feasibility needs; see
+    :func:`hexview.collision.collision_margins`)."""
     flat, lead = _flat(poses)
-    out = np.empty((flat.shape[0], 6, 4))
+    out, _ = _margins(geom, flat, feasible_only)
+    return out.reshape(lead + out.shape[1:])
+
+
+def _margins(geom: Geometry, flat: np.ndarray, feasible_only: bool = False):
+    """(N, 6, K) margins of flat poses and the collision margins (None without collisions)."""
+    k = n_constraints(geom)
+    out = np.empty((flat.shape[0], 6, k))
+    geo = out if k == N_GEOMETRIC else np.empty((flat.shape[0], 6, N_GEOMETRIC))
     moving = geom.platform_axes is not None
     plat_axes = geom.platform_axes if moving else np.zeros((6, 3))
     _margins_kernel(flat, geom.base_joints, geom.platform_joints, geom.home_z, geom.length_min,
-                    geom.length_max, geom.base_axes, plat_axes, moving, geom.max_inclination, out)
-    return out.reshape(lead + (6, 4))
+                    geom.length_max, geom.base_axes, plat_axes, moving, geom.max_inclination, geo)
+    if k == N_GEOMETRIC:
+        return out, None
+    from hexview.collision import collision_margins
+
+    cm = collision_margins(geom, flat, feasible_only=feasible_only)
+    out[:, :, :N_GEOMETRIC] = geo
+    out[:, :, 4] = cm.leg[:, None]
+    out[:, :, 5] = cm.body[:, None]
+    return out, cm
 
 
 def _scales(geom: Geometry) -> np.ndarray:
-    return np.array([geom.stroke, geom.stroke, geom.max_inclination, geom.max_inclination])
+    s = [geom.stroke, geom.stroke, geom.max_inclination, geom.max_inclination]
+    return np.array(s if geom.collision is None else [*s, geom.stroke, geom.stroke])
 
 
 def min_normalized_margin(geom: Geometry, poses: np.ndarray) -> np.ndarray:
@@ -87,8 +124,8 @@ def min_normalized_margin(geom: Geometry, poses: np.ndarray) -> np.ndarray:
 
 
 def feasible(geom: Geometry, poses: np.ndarray) -> np.ndarray:
-    """True where every stroke and inclination constraint holds, ``(...)`` bool."""
-    return raw_margins(geom, poses).min(axis=(-1, -2)) >= 0.0
+    """True where every constraint holds (stroke, inclination, collisions), ``(...)`` bool."""
+    return raw_margins(geom, poses, feasible_only=True).min(axis=(-1, -2)) >= 0.0
 
 
 @dataclass(frozen=True)
@@ -97,9 +134,10 @@ class ConstraintReport:
 
     Attributes
     ----------
-    margins : (N, 6, 4) array
-        Margins in their own units (mm, mm, deg, deg), ordered as :data:`CONSTRAINTS`.
-    normalized : (N, 6, 4) array
+    margins : (N, 6, K) array
+        Margins in their own units (mm, mm, deg, deg[, mm, mm]), ordered as
+        :data:`CONSTRAINTS` (K = 6 with collision keys, else 4).
+    normalized : (N, 6, K) array
         Margins divided by the stroke or the inclination limit.
     lengths : (N, 6) array, mm
     base_inclination, platform_inclination : (N, 6) arrays, deg
@@ -122,6 +160,8 @@ class ConstraintReport:
     binding_leg: np.ndarray
     binding_constraint: np.ndarray
     min_margin: np.ndarray
+    collision: Any = None  # hexview.collision.CollisionMargins, for geometries with shapes
+    geometry: Any = None
 
     def binding_name(self, k: int) -> str:
         return CONSTRAINTS[int(self.binding_constraint[k])]
@@ -131,6 +171,15 @@ class ConstraintReport:
         leg, c = int(self.binding_leg[k]), int(self.binding_constraint[k])
         name, unit = CONSTRAINTS[c], CONSTRAINT_UNITS[c]
         margin = float(self.margins[k, leg - 1, c])
+        if c >= N_GEOMETRIC:
+            from hexview import collision as col
+
+            cm, g = self.collision, self.geometry
+            text = (col.describe_leg_code(g, int(cm.leg_code[k]), margin) if c == 4 else
+                    col.describe_body_pair(g, int(cm.body_pair[k]), margin))
+            if margin < 0:
+                return f"{text} ({name}, by {-margin:.4g} mm)"
+            return f"feasible; closest limit: {text} ({name}, margin {margin:.4g} mm)"
         if margin < 0:
             return f"leg {leg} {_WORDS[name]} by {-margin:.4g} {unit} ({name})"
         return f"feasible; closest limit: leg {leg} {name}, margin {margin:.4g} {unit}"
@@ -149,20 +198,32 @@ def evaluate_constraints(geom: Geometry, poses: np.ndarray) -> ConstraintReport:
     ConstraintReport
     """
     flat, _ = _flat(poses)
-    m = raw_margins(geom, flat)
+    m, cm = _margins(geom, flat)
     norm = m / _scales(geom)
     n = flat.shape[0]
-    flat_norm = norm.reshape(n, 24)
+    k = m.shape[2]
+    flat_norm = norm.reshape(n, 6 * k)
     idx = np.argmin(flat_norm, axis=1)
     lengths = m[:, :, 0] + geom.length_min
+    binding_leg = idx // k + 1
+    binding = idx % k
+    if cm is not None:  # a collision binds: name a leg of its pair (if it has one)
+        from hexview.collision import binding_leg_of_pair
+
+        for j in np.flatnonzero(binding >= N_GEOMETRIC):
+            name = CONSTRAINTS[binding[j]]
+            code = cm.leg_code[j] if name == "leg_collision" else cm.body_pair[j]
+            binding_leg[j] = binding_leg_of_pair(geom, name, int(code)) or binding_leg[j]
     return ConstraintReport(
         margins=m,
         normalized=norm,
         lengths=lengths,
         base_inclination=geom.max_inclination - m[:, :, 2],
         platform_inclination=geom.max_inclination - m[:, :, 3],
-        feasible=m.reshape(n, 24).min(axis=1) >= 0.0,
-        binding_leg=idx // 4 + 1,
-        binding_constraint=idx % 4,
+        feasible=m.reshape(n, 6 * k).min(axis=1) >= 0.0,
+        binding_leg=binding_leg,
+        binding_constraint=binding,
         min_margin=flat_norm[np.arange(n), idx],
+        collision=cm,
+        geometry=geom if cm is not None else None,
     )

@@ -67,6 +67,8 @@ class Geometry:
     name : str
     source : str
         Where it came from (file path or builder), used in error messages.
+    collision : CollisionSpec or None
+        Leg capsules and rigid bodies (the optional collision keys); ``None``: nothing collides.
     """
 
     base_joints: np.ndarray
@@ -80,6 +82,7 @@ class Geometry:
     name: str = "unnamed"
     source: str = "<memory>"
     extra: dict = field(default_factory=dict)
+    collision: Any = None  # hexview._collision.spec.CollisionSpec, or None: nothing collides
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -264,6 +267,9 @@ def geometry_from_dict(data: dict, source: str = "<dict>") -> Geometry:
         if not isinstance(offs, list) or len(offs) != 6:
             raise GeometryError(f"{source}: 'legs.home_offset' must have 6 numbers")
         offset = np.array([_number(v, "legs.home_offset", source) for v in offs])
+    from hexview._collision.spec import collision_from_dict
+
+    collision = collision_from_dict(data, source)
     base_axes = _get(data, "joint_limits.base_axes", source, required=False)
     plat_axes = _get(data, "joint_limits.platform_axes", source, required=False)
     geom = Geometry(
@@ -286,7 +292,8 @@ def geometry_from_dict(data: dict, source: str = "<dict>") -> Geometry:
         name=str(data.get("name", Path(source).stem)),
         source=source,
         extra={k: v for k, v in data.items() if k not in {"name", "base", "platform", "legs",
-                                                          "joint_limits"}},
+                                                          "joint_limits", "body"}},
+        collision=collision,
     )
     validate(geom)
     return geom
@@ -311,6 +318,11 @@ def validate(geom: Geometry) -> None:
         if axes is not None and np.any(np.linalg.norm(axes, axis=1) < 0.5):
             raise GeometryError(f"{src}: 'joint_limits.{key}' has a zero-length axis")
     lengths = geom.home_lengths
+    spec = geom.collision
+    if spec is not None and spec.body_radius > 0 and spec.body_length >= geom.length_min.min():
+        raise GeometryError(
+            f"{src}: 'legs.body_length' {spec.body_length:g} mm must be shorter than the "
+            f"shortest leg ({geom.length_min.min():.4g} mm at the end of the stroke)")
     if np.any(lengths <= geom.stroke):
         i = int(np.argmin(lengths))
         raise GeometryError(
@@ -354,6 +366,13 @@ def geometry_to_toml(geom: Geometry) -> str:
         lines.append(f"base_axes = {rows(geom.base_axes)}")
     if geom.platform_axes is not None:
         lines.append(f"platform_axes = {rows(geom.platform_axes)}")
+    if geom.collision is not None:
+        from hexview._collision.spec import collision_to_toml
+
+        leg_lines, body_lines = collision_to_toml(geom.collision)
+        at = lines.index("[legs]") + 2
+        lines[at:at] = leg_lines
+        lines += body_lines
     return "\n".join(lines) + "\n"
 
 

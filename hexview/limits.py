@@ -127,7 +127,7 @@ def axis_limits(
     n_steps = np.ceil(top / stp).astype(int)
     k_max = int(n_steps.max())
     dist = np.minimum(np.arange(1, k_max + 1)[None, :] * stp[:, None], top[:, None])
-    ok = raw_margins(geom, poses_at(dist)).min(axis=(-1, -2)) >= 0
+    ok = raw_margins(geom, poses_at(dist), feasible_only=True).min(axis=(-1, -2)) >= 0
     fails = ~ok
     bounded = fails.any(axis=1)
     first_bad = np.where(bounded, np.argmax(fails, axis=1), k_max - 1)
@@ -139,7 +139,8 @@ def axis_limits(
         """n halvings of every bounded ray at once: lo stays feasible, hi infeasible."""
         for _ in range(n):
             mid = 0.5 * (lo + hi)
-            mid_ok = raw_margins(geom, poses_at(mid[:, None]))[:, 0].min(axis=(-1, -2)) >= 0
+            mid_ok = raw_margins(geom, poses_at(mid[:, None]), feasible_only=True)[:, 0].min(
+                axis=(-1, -2)) >= 0
             lo = np.where(bounded & mid_ok, mid, lo)
             hi = np.where(bounded & ~mid_ok, mid, hi)
         return lo, hi
@@ -150,11 +151,12 @@ def axis_limits(
     # What binds: the constraint violated first just past the limit. A coarse bracket (the
     # paper's 8 halvings) can leave several violated at `hi`, so refine a copy further.
     _, b_hi = bisect(lo, hi, 40)
-    past = raw_margins(geom, poses_at(b_hi[:, None]))[:, 0]  # (R, 6, 4)
+    past = raw_margins(geom, poses_at(b_hi[:, None]))[:, 0]  # (R, 6, K)
     scale = _scales(geom)
-    flat = (past / scale).reshape(idx.size, 24)
+    k = scale.size
+    flat = (past / scale).reshape(idx.size, 6 * k)
     worst = np.argmin(flat, axis=1)
-    legs, cons = worst // 4 + 1, worst % 4
+    legs, cons = worst // k + 1, worst % k
 
     out: dict[str, AxisLimit] = {}
     for j, a in enumerate(ax_idx):

@@ -21,6 +21,15 @@ def geometry_fingerprint(geom: Geometry) -> str:
               np.array([geom.home_z, geom.stroke, geom.max_inclination])):
         h.update(np.ascontiguousarray(a, dtype=float).tobytes())
         h.update(b"|")
+    spec = geom.collision
+    if spec is not None:  # the collision shapes too: a fixture changes what is feasible
+        h.update(np.array([spec.rod_radius, spec.body_radius, spec.body_length,
+                           spec.leg_clearance]).tobytes())
+        for b in spec.bodies:
+            h.update(f"{b.name}|{b.frame}|{b.clearance!r}|".encode())
+            h.update(np.ascontiguousarray(b.transform, dtype=float).tobytes())
+            h.update(np.ascontiguousarray(b.mesh.vertices, dtype=float).tobytes())
+            h.update(np.ascontiguousarray(b.mesh.faces, dtype=np.int64).tobytes())
     return h.hexdigest()[:16]
 
 

@@ -24,8 +24,11 @@ DEFAULT_LEG_VELOCITY = 10.0
 DEFAULT_LEG_ACCELERATION = 500.0
 
 #: Constraints checked by :func:`validate`, in the order of the per-sample codes.
-VALIDATION_CONSTRAINTS = (*CONSTRAINTS, "leg_velocity", "leg_acceleration", "cmd_legs")
-VALIDATION_UNITS = ("mm", "mm", "deg", "deg", "mm/s", "mm/s^2", "mm")
+#: The collision constraints come last (codes 7 and 8) and are checked only for a geometry
+#: with collision keys.
+VALIDATION_CONSTRAINTS = (*CONSTRAINTS[:4], "leg_velocity", "leg_acceleration", "cmd_legs",
+                          *CONSTRAINTS[4:])
+VALIDATION_UNITS = ("mm", "mm", "deg", "deg", "mm/s", "mm/s^2", "mm", "mm", "mm")
 _NC = len(VALIDATION_CONSTRAINTS)
 
 

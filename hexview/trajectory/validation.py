@@ -32,16 +32,25 @@ class Violation:
     leg: int
     constraint: str
     margin: float
+    #: For the collision constraints: the pair in words, e.g. "payload is 0.4 mm inside
+    #: fixture" (``leg`` is then a leg of the pair, or 0 when two bodies touch).
+    detail: str = ""
 
     @property
     def unit(self) -> str:
         return VALIDATION_UNITS[VALIDATION_CONSTRAINTS.index(self.constraint)]
 
     def to_json(self) -> dict[str, Any]:
-        return {"t": self.t, "index": self.index, "leg": self.leg,
-                "constraint": self.constraint, "margin": self.margin, "unit": self.unit}
+        out = {"t": self.t, "index": self.index, "leg": self.leg,
+               "constraint": self.constraint, "margin": self.margin, "unit": self.unit}
+        if self.detail:
+            out["detail"] = self.detail
+        return out
 
     def describe(self) -> str:
+        if self.detail:
+            return (f"t = {self.t:.4f} s (sample {self.index}): {self.detail} "
+                    f"({self.constraint} margin {self.margin:.4g} {self.unit})")
         return (f"t = {self.t:.4f} s (sample {self.index}): leg {self.leg} {self.constraint} "
                 f"margin {self.margin:.4g} {self.unit}")
 
@@ -312,8 +321,13 @@ def _validate_arrays(geom, t, poses, velocities, accelerations, cmd_legs,
         mask |= bits.astype(np.int64)
         flat = int(np.argmin(m_cmd))
         cval[6], cidx[6], cleg[6] = m_cmd.flat[flat], flat // 6, flat % 6
+    detail = None
+    if geom.collision is not None:
+        from hexview._trajectory.collide import merge_collisions
+
+        detail = merge_collisions(geom, poses, worst, code, raw, mask, cval, cidx, cleg)
     rep = _build_report(t, limits, legs, ldot, lddot, worst, code, raw, mask, cval, cidx, cleg,
-                        derivatives, has_cmd=arrays["cmd_legs"] is not None)
+                        derivatives, has_cmd=arrays["cmd_legs"] is not None, detail=detail)
     if not store_legs:  # computed again on first access (keeps one-hour validations lean)
         def recompute() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             full = _validate_arrays(geom, t, poses, vel, acc, None, limits, store_legs=True)
@@ -323,20 +337,24 @@ def _validate_arrays(geom, t, poses, velocities, accelerations, cmd_legs,
     return rep
 
 
-def _violation(t: np.ndarray, idx: int, c: int, leg0: int, margin: float) -> Violation:
-    return Violation(t=float(t[idx]), index=int(idx), leg=int(leg0) + 1,
-                     constraint=VALIDATION_CONSTRAINTS[c], margin=float(margin))
+def _violation(t: np.ndarray, idx: int, c: int, leg0: int, margin: float,
+               detail=None) -> Violation:
+    text, leg = "", int(leg0) + 1
+    if detail is not None and c >= 7:  # a collision: the pair in words, a leg of it or 0
+        text, leg = detail(c, int(idx), float(margin))
+    return Violation(t=float(t[idx]), index=int(idx), leg=leg,
+                     constraint=VALIDATION_CONSTRAINTS[c], margin=float(margin), detail=text)
 
 
 def _build_report(t, limits, legs, ldot, lddot, worst, code, raw, mask, cval, cidx, cleg,
-                  derivatives, has_cmd) -> ValidationReport:
+                  derivatives, has_cmd, detail=None) -> ValidationReport:
     n = t.shape[0]
     bad = mask != 0
     first = None
     intervals: list[ViolationInterval] = []
     if bad.any():
         i0 = int(np.argmax(bad))
-        first = _violation(t, i0, int(code[i0]) // 6, int(code[i0]) % 6, raw[i0])
+        first = _violation(t, i0, int(code[i0]) // 6, int(code[i0]) % 6, raw[i0], detail)
         edges = np.diff(np.concatenate([[0], bad.view(np.int8), [0]]))
         starts = np.flatnonzero(edges == 1)
         ends = np.flatnonzero(edges == -1) - 1
@@ -358,15 +376,15 @@ def _build_report(t, limits, legs, ldot, lddot, worst, code, raw, mask, cval, ci
                 legs=tuple(sorted({int(b % 6) + 1 for b in set_bits})),
                 constraints=tuple(VALIDATION_CONSTRAINTS[c]
                                   for c in sorted({int(b // 6) for b in set_bits})),
-                worst=_violation(t, wi, int(code[wi]) // 6, int(code[wi]) % 6, raw[wi]),
+                worst=_violation(t, wi, int(code[wi]) // 6, int(code[wi]) % 6, raw[wi], detail),
             ))
     closest = {}
     if n:
         for c in range(_NC):
-            if c == 6 and not has_cmd:
+            if (c == 6 and not has_cmd) or not np.isfinite(cval[c]):
                 continue
             closest[VALIDATION_CONSTRAINTS[c]] = _violation(t, int(cidx[c]), c, int(cleg[c]),
-                                                            cval[c])
+                                                            cval[c], detail)
     for a in (legs, ldot, lddot, worst, code, mask):
         a.setflags(write=False)
     vlim, alim = np.array(limits.leg_velocity), np.array(limits.leg_acceleration)

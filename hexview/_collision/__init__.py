@@ -1,0 +1,1 @@
+"""Collision internals: leg capsules (compiled), meshes (python-fcl), the file keys."""
