@@ -45,15 +45,14 @@ class Pair:
 
 
 def _rot_to(d: np.ndarray) -> np.ndarray:
-    """A rotation taking +z to the unit vector d."""
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(z, d)
-    s, c = np.linalg.norm(v), float(d @ z)
-    if s < 1e-12:
-        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    k = v / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * kx @ kx
+    """A rotation taking +z to the unit vector d (Rodrigues; scalar code: it runs per query)."""
+    x, y, z = float(d[0]), float(d[1]), float(d[2])
+    if z < -1.0 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    k = 1.0 / (1.0 + z)  # axis (−y, x, 0)/s, angle with cos z: R = I + K + K²/(1 + z)
+    return np.array([[1.0 - k * x * x, -k * x * y, x],
+                     [-k * x * y, 1.0 - k * y * y, y],
+                     [-x, -y, z]])
 
 
 class BodyScene:
@@ -187,10 +186,8 @@ class BodyScene:
         if kind == 1:
             v = v * (self.spec.body_length / length)
             length = self.spec.body_length
-        m = np.eye(4)
-        m[:3, :3] = _rot_to(v / np.linalg.norm(v))
-        m[:3, 3] = base[i] + 0.5 * v
-        return fcl.CollisionObject(fcl.Capsule(self.leg_radii[kind], length), self._tf(m))
+        return fcl.CollisionObject(fcl.Capsule(self.leg_radii[kind], length),
+                                   fcl.Transform(_rot_to(v / length), base[i] + 0.5 * v))
 
     def _placed(self, pose: np.ndarray):
         """Pose matrix, base joints and leg vectors of one pose (shared by its pairs)."""
@@ -275,19 +272,33 @@ class BodyScene:
         clear = self.clearances
         if lb is None:
             lb = self.lower_bounds(flat) - clear
-        order = np.argsort(lb, axis=1)
-        for k in range(n):
+        todo = np.arange(n)
+        if feasible_only:  # poses every bound clears are decided without a query
+            clear_rows = lb.min(axis=1) >= 0.0
+            margin[clear_rows] = lb[clear_rows].min(axis=1)
+            which[clear_rows] = lb[clear_rows].argmin(axis=1)
+            todo = np.flatnonzero(~clear_rows)
+        order = np.argsort(lb[todo], axis=1)
+        if todo.size:  # the poses' transforms and legs in one batch, not per query
+            from hexview.kinematics import rotation_from_angles
+
+            rot = rotation_from_angles(flat[todo, 3:])
+            base, vecs = self._leg_segments(flat[todo])
+        for row, k in enumerate(todo):
             best, arg = np.inf, 0
             lbk = lb[k]
             placed = None
-            for p in order[k]:
+            for p in order[row]:
                 bound = lbk[p]
                 if bound >= best or (feasible_only and bound >= 0.0):
                     if feasible_only and best == np.inf:
                         best, arg = bound, p  # proven clear: report the bound
                     break
                 if placed is None:
-                    placed = self._placed(flat[k])
+                    pose_m = np.eye(4)
+                    pose_m[:3, :3] = rot[row]
+                    pose_m[:3, 3] = flat[k, :3] + [0.0, 0.0, self.geom.home_z]
+                    placed = (pose_m, base, vecs[row])
                 m = self.pair_gap(int(p), flat[k], placed) - clear[p]
                 if m < best:
                     best, arg = m, int(p)

@@ -1,7 +1,8 @@
 """The independent setpoint checker every adapter runs before a setpoint reaches a machine.
 
 This deliberately does *not* call the planner's validator (:mod:`hexview.trajectory`): it
-re-derives the checks from the geometry — leg stroke and joint inclination from
+re-derives the checks from the geometry — leg stroke, joint inclination and, for a geometry
+with collision shapes, leg–leg and mesh clearances, from
 :func:`hexview.constraints.raw_margins`, leg velocity from the leg lengths of consecutive
 setpoints and their times, optional per-axis travel ranges (e.g. a controller's ``TMN?`` /
 ``TMX?``) — so a planner bug, a hand-edited file or a direct API call cannot move the machine
@@ -132,16 +133,22 @@ class SetpointChecker:
                     f"axis {AXES[k]} = {pose[k]:.6g} is {word} {b[k]:.6g} (travel range)",
                     {"axis": AXES[k], "value": float(pose[k]), "limit": float(b[k])},
                 )
-        m = raw_margins(self.geometry, pose)  # (6, 4) mm, mm, deg, deg
+        # (6, K) mm, mm, deg, deg [, leg_collision mm, body_collision mm]
+        m = raw_margins(self.geometry, pose, feasible_only=True)
         tol = np.array([lim.stroke_tolerance, lim.stroke_tolerance,
-                        lim.inclination_tolerance, lim.inclination_tolerance])
-        bad = m + tol < 0
+                        lim.inclination_tolerance, lim.inclination_tolerance, 0.0, 0.0])
+        bad = m + tol[:m.shape[1]] < 0
         if bad.any():
             leg, c = np.unravel_index(np.argmin(np.where(bad, m, np.inf)), m.shape)
             name = CONSTRAINTS[int(c)]
+            what = f"of leg {leg + 1}"
+            if c >= 4:  # a collision: name the pair ("payload is 0.4 mm inside fixture")
+                from hexview.collision import describe_collision
+
+                what = f"({describe_collision(self.geometry, pose)})"
             raise SafetyViolation(
                 FaultKind.SETPOINT_LIMIT,
-                f"setpoint {_fmt(pose)} violates {name} of leg {leg + 1} by "
+                f"setpoint {_fmt(pose)} violates {name} {what} by "
                 f"{-m[leg, c]:.4g} {CONSTRAINT_UNITS[int(c)]}",
                 {"leg": int(leg) + 1, "constraint": name, "margin": float(m[leg, c])},
             )
