@@ -327,6 +327,9 @@ def _exact_map(geom, orientation, step, max_points, seed, error_bound, extents) 
     top = hi[np.arange(len(n)), np.maximum(n - 1, 0)]
     z_ext = ((float(lo[hit, 0].min()), float(top[hit].max())) if hit.any()
              else (math.nan, math.nan))
+    if geom.collision is not None:
+        return _exact_map_collisions(geom, orientation, step, max_points, seed, t0, box, cols,
+                                     cs, volume)
     if extents:
         # seeds: the outermost columns holding a grid z (a multiple of Δ, the z of an extent
         # line) in their set — the lines through those points reach at least that far
@@ -368,6 +371,48 @@ def _exact_map(geom, orientation, step, max_points, seed, error_bound, extents) 
         volume_bounds_mm3=vb,
         info={"columns": len(cols), "box_mm": box.tolist(), "error_bound": error_bound,
               "exact_extents": extents},
+    )
+
+
+def _exact_map_collisions(geom, orientation, step, max_points, seed, t0, box, cols, cs,
+                          volume_no_collisions) -> WorkspaceMap:
+    """The exact map of a geometry with collision shapes: the exact stroke/inclination columns,
+    each restricted to its collision-free part along its centre line by the Lipschitz march of
+    :func:`hexview._workspace.collide.restrict_columns` (boundaries within its tolerance). No
+    rigorous volume bound (the collision-free set varies across a cell); extents are the cell
+    edges of the outermost collision-free columns and the z reached by the march."""
+    from hexview._workspace.collide import MARCH_TOL, collision_margin_at, restrict_columns
+
+    length, zmin, zmax, uncertain = restrict_columns(geom, orientation, cols, cs.lo, cs.hi,
+                                                     cs.count)
+    area = step * step
+    hit = length > 0
+    extent = {a: ((float(cols[hit, i].min() - step / 2), float(cols[hit, i].max() + step / 2))
+                  if hit.any() else (math.nan, math.nan)) for i, a in enumerate(_AXES3[:2])}
+    extent["z"] = (zmin, zmax) if hit.any() else (math.nan, math.nan)
+    pts = _grid_points_in_sets(cols, cs.lo, cs.hi, cs.count, step)
+    keep = collision_margin_at(geom, orientation, pts) >= 0
+    points = pts[keep]
+    n_grid = len(points)
+    if max_points is not None and n_grid > max_points:
+        points = downsample(points, max_points, seed=seed)
+    return WorkspaceMap(
+        volume_mm3=float(length.sum() * area),
+        volume_error_mm3=None,
+        extent=extent,
+        points=points,
+        seconds=time.perf_counter() - t0,
+        method="exact",
+        step=step,
+        orientation=tuple(float(a) for a in orientation),
+        n_grid_points=n_grid,
+        volume_bounds_mm3=None,
+        info={"columns": len(cols), "box_mm": box.tolist(), "error_bound": False,
+              "exact_extents": False,
+              "collisions": "exact stroke/inclination columns restricted along their centre "
+                            f"lines by a Lipschitz march (boundaries within {MARCH_TOL} mm)",
+              "volume_without_collisions_mm3": volume_no_collisions,
+              "uncertain_length_mm": float(uncertain.sum())},
     )
 
 
@@ -414,7 +459,7 @@ def _grid_map(geom, orientation, step, bounds, max_points, seed, progress) -> Wo
         xs = gx[i0:i0 + per]
         p = np.stack(np.meshgrid(xs, gy, gz, indexing="ij"), axis=-1).reshape(-1, 3)
         poses = np.concatenate([p, np.broadcast_to(rot, p.shape)], axis=1)
-        ok = raw_margins(geom, poses).min(axis=(-1, -2)) >= 0.0
+        ok = raw_margins(geom, poses, feasible_only=True).min(axis=(-1, -2)) >= 0.0
         found.append(p[ok])
         if progress is not None:
             progress(min(gx.size, i0 + per), gx.size)
@@ -749,8 +794,19 @@ def live_cloud(
     if color_by not in ("margin", "tilt"):
         raise ValueError(f"color_by must be 'margin' or 'tilt', got {color_by!r}")
     pts, volume = sample_columns_stratified(geom, orientation, n_points, seed=seed)
+    col_margin = None
+    if geom.collision is not None and len(pts):
+        # drop the colliding points; the volume estimate shrinks by the same fraction
+        from hexview._workspace.collide import collision_margin_at
+
+        col_margin = collision_margin_at(geom, orientation, pts)
+        keep = col_margin >= 0
+        volume *= float(keep.mean())
+        pts, col_margin = pts[keep], col_margin[keep]
     if color_by == "margin":
         values = margins_at(leg_sets(geom, orientation), pts, geom.stroke)
+        if col_margin is not None:  # a lower bound where no query was needed (see collide)
+            values = np.minimum(values, col_margin / geom.stroke)
     else:
         values = _tilt_values(geom, pts, orientation[2], tilt_samples, seed, volume)
     return Cloud(pts, values, color_by, volume, orientation, time.perf_counter() - t0)

@@ -15,13 +15,113 @@ and skips every pair whose bound already clears it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from hexview._collision.spec import Body, CollisionSpec
+from hexview._kernels import rotation_zyx_deg
 
 _AXIS_SAMPLES = 33
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _seg_box_dist(a0, v, lo, hi):  # pragma: no cover - compiled
+    """Distance from the segment a0 + s·v, s in [0, 1], to the box [lo, hi] (0 where they
+    meet). The point-to-box distance is convex along the segment, so a golden-section search
+    finds its minimum (to ~1e-10 of the segment length)."""
+    g = 0.5 * (math.sqrt(5.0) - 1.0)
+    a, b = 0.0, 1.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc = _box_dist(a0, v, c, lo, hi)
+    fd = _box_dist(a0, v, d, lo, hi)
+    for _ in range(48):
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = _box_dist(a0, v, c, lo, hi)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = _box_dist(a0, v, d, lo, hi)
+    return min(fc, fd, _box_dist(a0, v, 0.0, lo, hi), _box_dist(a0, v, 1.0, lo, hi))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _box_dist(a0, v, s, lo, hi):  # pragma: no cover - compiled
+    acc = 0.0
+    for k in range(3):
+        p = a0[k] + s * v[k]
+        e = max(lo[k] - p, 0.0, p - hi[k])
+        acc += e * e
+    return math.sqrt(acc)
+
+
+@numba.njit(cache=True, nogil=True)
+def bounds_kernel(poses, base, plat, home_z, body_len, sph_c, sph_r, moving, box_lo, box_hi,
+                  ptype, pleg, pkind, pa, pb, radii, clear, out):  # pragma: no cover - compiled
+    """Broad-phase lower bounds ``out[n, p]`` of every pair's gap (mm, before clearances).
+
+    ptype 0: a moving body's bounding sphere against a fixed body's box; 1: a leg capsule
+    against a moving body's sphere; 2: a leg capsule against a fixed body's box (coordinate
+    intervals, then the exact segment-to-box distance where the pair is within its
+    clearance); 3: no cheap bound (−inf)."""
+    ends = np.empty((6, 2, 3))
+    cen = np.empty((sph_r.shape[0], 3))
+    for n in range(poses.shape[0]):
+        x, y, z = poses[n, 0], poses[n, 1], poses[n, 2] + home_z
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_zyx_deg(
+            poses[n, 3], poses[n, 4], poses[n, 5])
+        for i in range(6):
+            px, py, pz = plat[i, 0], plat[i, 1], plat[i, 2]
+            lx = x + r00 * px + r01 * py + r02 * pz - base[i, 0]
+            ly = y + r10 * px + r11 * py + r12 * pz - base[i, 1]
+            lz = z + r20 * px + r21 * py + r22 * pz - base[i, 2]
+            ends[i, 0, 0], ends[i, 0, 1], ends[i, 0, 2] = lx, ly, lz
+            f = body_len / math.sqrt(lx * lx + ly * ly + lz * lz) if body_len > 0 else 0.0
+            ends[i, 1, 0], ends[i, 1, 1], ends[i, 1, 2] = lx * f, ly * f, lz * f
+        for k in range(sph_r.shape[0]):
+            cx, cy, cz = sph_c[k, 0], sph_c[k, 1], sph_c[k, 2]
+            if moving[k]:
+                cen[k, 0] = x + r00 * cx + r01 * cy + r02 * cz
+                cen[k, 1] = y + r10 * cx + r11 * cy + r12 * cz
+                cen[k, 2] = z + r20 * cx + r21 * cy + r22 * cz
+            else:
+                cen[k, 0], cen[k, 1], cen[k, 2] = cx, cy, cz
+        for p in range(ptype.shape[0]):
+            t = ptype[p]
+            if t == 0:
+                mov, fix = (pa[p], pb[p]) if moving[pa[p]] else (pb[p], pa[p])
+                acc = 0.0
+                for a in range(3):
+                    e = max(box_lo[fix, a] - cen[mov, a], 0.0, cen[mov, a] - box_hi[fix, a])
+                    acc += e * e
+                out[n, p] = math.sqrt(acc) - sph_r[mov]
+            elif t == 1 or t == 2:
+                i, kd, kb = pleg[p], pkind[p], pb[p]
+                r = radii[kd]
+                vx, vy, vz = ends[i, kd, 0], ends[i, kd, 1], ends[i, kd, 2]
+                ax, ay, az = base[i, 0], base[i, 1], base[i, 2]
+                if t == 1:
+                    wx, wy, wz = cen[kb, 0] - ax, cen[kb, 1] - ay, cen[kb, 2] - az
+                    s = (wx * vx + wy * vy + wz * vz) / (vx * vx + vy * vy + vz * vz)
+                    s = min(max(s, 0.0), 1.0)
+                    dx, dy, dz = wx - s * vx, wy - s * vy, wz - s * vz
+                    out[n, p] = math.sqrt(dx * dx + dy * dy + dz * dz) - r - sph_r[kb]
+                else:
+                    gap = -np.inf
+                    for a in range(3):
+                        e0 = ax if a == 0 else (ay if a == 1 else az)
+                        da = vx if a == 0 else (vy if a == 1 else vz)
+                        lo_, hi_ = min(e0, e0 + da), max(e0, e0 + da)
+                        gap = max(gap, box_lo[kb, a] - hi_, lo_ - box_hi[kb, a])
+                    if gap - r < clear[p]:  # close: the exact distance
+                        gap = _seg_box_dist(base[i], ends[i, kd], box_lo[kb], box_hi[kb])
+                    out[n, p] = gap - r
+            else:
+                out[n, p] = -np.inf
 
 
 def _fcl():
@@ -81,10 +181,14 @@ class BodyScene:
             self.sphere_c.append(m[:3, :3] @ c + m[:3, 3])
             self.sphere_r.append(float(np.linalg.norm(v - c, axis=1).max()))
         self.box = {}  # fixed bodies: axis-aligned box in the base frame
+        self.is_box = {}  # ... and whether the mesh fills it (then segment distances are exact)
         for k, b in enumerate(self.bodies):
             if not b.moving:
                 v = np.asarray(b.mesh.vertices) @ self.local[k][:3, :3].T + self.local[k][:3, 3]
                 self.box[k] = (v.min(0), v.max(0))
+                box_volume = float(np.prod(v.max(0) - v.min(0)))
+                self.is_box[k] = bool(self.convex[k] and abs(abs(b.mesh.volume) - box_volume)
+                                      <= 1e-9 * max(box_volume, 1.0))
                 self.objects[k].setTransform(self._tf(self.local[k]))
         self.leg_radii = (spec.rod_radius, spec.body_radius)
         pairs: list[Pair] = []
@@ -101,6 +205,14 @@ class BodyScene:
                     pairs.append(Pair(("leg", i, kind), ("body", b),
                                       max(spec.leg_clearance, bb.clearance)))
         self.pairs = tuple(pairs)
+        #: pairs whose lower bound is their exact gap wherever it is positive (a leg capsule
+        #: against a fixed box: the segment-to-box distance is exact)
+        #: (for any capsule whose axis stays outside the box, even within its radius)
+        self.exact_bound = np.array([p.a[0] == "leg" and self.is_box.get(p.b[1], False)
+                                     for p in self.pairs], dtype=bool)
+        #: the leg capsule radius of each pair (0 for body pairs)
+        self.pair_radius = np.array([self.leg_radii[p.a[2]] if p.a[0] == "leg" else 0.0
+                                     for p in self.pairs])
 
     # -- naming ---------------------------------------------------------------------------
     def name(self, item: tuple) -> str:
@@ -127,48 +239,43 @@ class BodyScene:
         return self.geom.base_joints, leg_vectors(self.geom, flat)
 
     # -- broad phase ----------------------------------------------------------------------
-    def lower_bounds(self, flat: np.ndarray) -> np.ndarray:
-        """(N, P) lower bounds on each pair's gap (mm), before clearances."""
-        from hexview.kinematics import rotation_from_angles
-
-        n = flat.shape[0]
-        rot = rotation_from_angles(flat[:, 3:])
-        trans = flat[:, :3] + [0.0, 0.0, self.geom.home_z]
-        base, legs = self._leg_segments(flat)
-        centres = {}
-        for k, b in enumerate(self.bodies):
-            if b.moving:
-                centres[k] = rot @ self.sphere_c[k] + trans
-            else:
-                centres[k] = np.broadcast_to(self.sphere_c[k], (n, 3))
-        out = np.empty((n, len(self.pairs)))
-        for p, pair in enumerate(self.pairs):
-            kb = pair.b[1]
+    def _bound_tables(self):
+        nb = len(self.bodies)
+        ptype, pleg, pkind, pa, pb = [], [], [], [], []
+        for pair in self.pairs:
             if pair.a[0] == "body":
-                ka = pair.a[1]
-                mov, fix = (ka, kb) if self.bodies[ka].moving else (kb, ka)
-                lo, hi = self.box[fix]
-                d = np.linalg.norm(np.maximum(0.0, np.maximum(lo - centres[mov],
-                                                              centres[mov] - hi)), axis=1)
-                out[:, p] = d - self.sphere_r[mov]
-                continue
-            i, kind = pair.a[1], pair.a[2]
-            r = self.leg_radii[kind]
-            vec = legs[:, i]
-            if kind == 1:
-                vec = vec * (self.spec.body_length / np.linalg.norm(vec, axis=1))[:, None]
-            a0 = base[i]
-            if self.bodies[kb].moving:  # segment to sphere centre
-                c = centres[kb]
-                s = np.clip(((c - a0) * vec).sum(1) / (vec * vec).sum(1), 0.0, 1.0)
-                d = np.linalg.norm(a0 + s[:, None] * vec - c, axis=1)
-                out[:, p] = d - r - self.sphere_r[kb]
-            else:  # coordinate intervals of the segment against the box
-                lo, hi = self.box[kb]
-                seg_lo = np.minimum(a0, a0 + vec)
-                seg_hi = np.maximum(a0, a0 + vec)
-                gap = np.maximum(lo - seg_hi, seg_lo - hi).max(axis=1)
-                out[:, p] = gap - r
+                ptype.append(0)
+                pleg.append(0)
+                pkind.append(0)
+                pa.append(pair.a[1])
+            else:
+                ptype.append(1 if self.bodies[pair.b[1]].moving else 2)
+                pleg.append(pair.a[1])
+                pkind.append(pair.a[2])
+                pa.append(0)
+            pb.append(pair.b[1])
+        box_lo = np.zeros((nb, 3))
+        box_hi = np.zeros((nb, 3))
+        for k, (lo, hi) in self.box.items():
+            box_lo[k], box_hi[k] = lo, hi
+        i64 = np.int64
+        return (np.array(self.sphere_c, float).reshape(nb, 3), np.array(self.sphere_r, float),
+                np.array([b.moving for b in self.bodies]), box_lo, box_hi,
+                np.array(ptype, i64), np.array(pleg, i64), np.array(pkind, i64),
+                np.array(pa, i64), np.array(pb, i64), np.array(self.leg_radii, float),
+                np.array([p.clearance for p in self.pairs], float))
+
+    def lower_bounds(self, flat: np.ndarray) -> np.ndarray:
+        """(N, P) lower bounds on each pair's gap (mm, before clearances); see
+        :func:`bounds_kernel`."""
+        if not hasattr(self, "_tables"):
+            self._tables = self._bound_tables()
+        flat = np.ascontiguousarray(flat, dtype=float)
+        out = np.empty((flat.shape[0], len(self.pairs)))
+        g = self.geom
+        bounds_kernel(flat, g.base_joints, g.platform_joints, g.home_z,
+                      self.spec.body_length if self.spec.body_radius > 0 else 0.0,
+                      *self._tables, out)
         return out
 
     # -- narrow phase ---------------------------------------------------------------------

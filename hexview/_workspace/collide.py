@@ -1,0 +1,202 @@
+"""Collisions in translation space at a fixed orientation (workspace maps and the live cloud).
+
+At a fixed orientation a platform body only translates, so for a convex platform body P and a
+convex fixed body F the poses where they overlap are exactly the convex obstacle
+``C = conv{f − (R·p + home)}`` (Minkowski difference of their vertices). For a translation T,
+``s(T) = max_k (n_k·T + d_k)`` over C's facet planes is the exact signed gap when T is inside
+C (a point's depth in a convex polytope is its distance to the nearest facet) and a lower bound
+of the gap outside (each plane separates). Only translations in the thin band
+``0 ≤ s < clearance`` — and pairs without such a bound (legs against bodies, non-convex
+meshes), where the broad-phase bound does not clear them — need an fcl query.
+
+Columns of the exact map are restricted by *marching* along their centre lines with the
+Lipschitz bound of the margin in z (:func:`restrict_columns`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from hexview.geometry import Geometry
+
+#: Step (mm) below which the march along a column stops refining a boundary.
+MARCH_TOL = 0.02
+
+
+def _obstacles(geom: Geometry, orientation) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Pair index → (normals (K, 3), offsets (K,)) of C for convex moving–fixed body pairs."""
+    from scipy.spatial import ConvexHull
+
+    from hexview.collision import _model
+    from hexview.kinematics import rotation_from_angles
+
+    scene = _model(geom).scene
+    rot = rotation_from_angles(np.asarray(orientation, float))
+    out = {}
+    for p, pair in enumerate(scene.pairs):
+        if pair.a[0] != "body" or pair.b[0] != "body":
+            continue
+        ka, kb = pair.a[1], pair.b[1]
+        if not (scene.convex[ka] and scene.convex[kb]):
+            continue
+        mov, fix = (ka, kb) if scene.bodies[ka].moving else (kb, ka)
+        lm, lf = scene.local[mov], scene.local[fix]
+        vm = np.asarray(scene.bodies[mov].mesh.vertices) @ lm[:3, :3].T + lm[:3, 3]
+        vm = vm @ rot.T + [0.0, 0.0, geom.home_z]
+        vf = np.asarray(scene.bodies[fix].mesh.vertices) @ lf[:3, :3].T + lf[:3, 3]
+        hull = ConvexHull((vf[:, None, :] - vm[None, :, :]).reshape(-1, 3))
+        out[p] = (hull.equations[:, :3].copy(), hull.equations[:, 3].copy())
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _max_plane_kernel(pts, normals, offsets, out):  # pragma: no cover - compiled
+    """out[n] = max_k (normals[k]·pts[n] + offsets[k]) (single-threaded: no BLAS threads)."""
+    for n in range(pts.shape[0]):
+        x, y, z = pts[n, 0], pts[n, 1], pts[n, 2]
+        best = -np.inf
+        for k in range(normals.shape[0]):
+            v = normals[k, 0] * x + normals[k, 1] * y + normals[k, 2] * z + offsets[k]
+            if v > best:
+                best = v
+        out[n] = best
+
+
+def max_plane(pts: np.ndarray, planes: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Signed distance bound of points to a convex polytope given by its facet planes."""
+    out = np.empty(len(pts))
+    _max_plane_kernel(np.ascontiguousarray(pts, dtype=float), planes[0], planes[1], out)
+    return out
+
+
+def _fixed_hulls(scene) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Body index → facet planes (base frame) of each convex fixed body."""
+    from scipy.spatial import ConvexHull
+
+    out = {}
+    for k, b in enumerate(scene.bodies):
+        if not b.moving and scene.convex[k]:
+            m = scene.local[k]
+            v = np.asarray(b.mesh.vertices) @ m[:3, :3].T + m[:3, 3]
+            eq = ConvexHull(v).equations
+            out[k] = (eq[:, :3].copy(), eq[:, 3].copy())
+    return out
+
+
+def collision_margin_at(geom: Geometry, orientation, pts: np.ndarray,
+                        obstacles=None) -> np.ndarray:
+    """Collision margin (mm, the smaller of ``leg_collision`` and ``body_collision``) of the
+    translations ``pts`` (N, 3) at ``orientation``.
+
+    Where ≥ 0, a lower bound of the true margin (the pose is certainly clear); where < 0, an
+    upper bound of it (the pose certainly collides): the exact value where an fcl query or a
+    convex obstacle gave it, otherwise the depth of a leg's end inside a convex fixed body.
+    Both are what a feasibility test and the Lipschitz march need."""
+    from hexview.collision import _model
+    from hexview.kinematics import leg_vectors
+
+    pts = np.asarray(pts, float).reshape(-1, 3)
+    n = len(pts)
+    poses = np.c_[pts, np.broadcast_to(np.asarray(orientation, float), (n, 3))]
+    model = _model(geom)
+    out = np.full(n, np.inf)
+    if model.legs is not None:
+        out = model.legs.gaps(poses)[0] - geom.collision.leg_clearance
+    scene = model.scene
+    if scene is None or n == 0:
+        return out
+    if obstacles is None:
+        obstacles = _obstacles(geom, orientation)
+    clear = scene.clearances
+    lb = scene.lower_bounds(poses) - clear
+    ub = np.full(lb.shape, np.inf)  # upper bounds, kept only where negative
+    for p, (normals, offsets) in obstacles.items():
+        sd = max_plane(pts, (normals, offsets))
+        lb[:, p] = np.maximum(lb[:, p], sd - clear[p])  # both are lower bounds
+        ub[:, p] = np.where(sd < 0, sd - clear[p], np.inf)  # inside C: sd is the exact gap
+    hulls = getattr(scene, "_fixed_hulls", None)
+    if hulls is None:
+        hulls = scene._fixed_hulls = _fixed_hulls(scene)
+    if hulls:
+        vec = leg_vectors(geom, poses)
+        spec = geom.collision
+        for p, pair in enumerate(scene.pairs):
+            if pair.a[0] != "leg" or pair.b[1] not in hulls:
+                continue
+            i, kind = pair.a[1], pair.a[2]
+            v = vec[:, i]
+            if kind == 1:
+                v = v * (spec.body_length / np.linalg.norm(v, axis=1))[:, None]
+            normals, offsets = hulls[pair.b[1]]
+            end = geom.base_joints[i] + v  # the capsule's far end (the base end is fixed)
+            sd = max_plane(end, (normals, offsets))
+            r = scene.leg_radii[kind]
+            ub[:, p] = np.minimum(ub[:, p], np.where(sd < 0, sd - r - clear[p], np.inf))
+    # a pair is decided where its bound clears it, where it certainly collides (ub < 0), or
+    # where its bound is its exact gap (a leg against a fixed box, outside it)
+    axis_out = lb + clear + scene.pair_radius > 0  # (for leg pairs: the axis misses the box)
+    decided = (lb >= 0) | (ub < 0) | (scene.exact_bound[None, :] & axis_out)
+    value = np.where(ub < 0, ub, lb)
+    best = np.where(decided, value, np.inf).min(axis=1)
+    body = np.where(decided.all(axis=1) | (best < 0), best, np.inf)
+    need = ~np.isfinite(body) | (~decided.all(axis=1) & (best >= 0))
+    need &= ~(best < 0)
+    if need.any():
+        idx = np.flatnonzero(need)
+        lb_d = np.where(decided[idx], value[idx], lb[idx])  # decided pairs: their value
+        m, _ = scene.gaps(poses[idx], feasible_only=True, lb=lb_d)
+        body[idx] = m
+    return np.minimum(out, body)
+
+
+def lipschitz_z(geom: Geometry) -> float:
+    """Bound on |d margin / dz| at a fixed orientation: a body moves by |Δz|, a leg's points by
+    at most |Δz| times the body capsule's lever ``2·body_length / Lmin`` (≥ 1); a pair of two
+    moving things changes by at most the sum."""
+    spec = geom.collision
+    lever = 1.0
+    if spec.body_radius > 0:
+        lever = max(1.0, 2.0 * spec.body_length / float(geom.length_min.min()))
+    return 2.0 * lever
+
+
+def restrict_columns(geom: Geometry, orientation, cols: np.ndarray, lo: np.ndarray,
+                     hi: np.ndarray, count: np.ndarray, tol: float = MARCH_TOL):
+    """Collision-free length of each column's feasible set, by marching up its centre line.
+
+    From z with margin m, the margin keeps its sign over ``|m| / K`` (K = :func:`lipschitz_z`),
+    so that stretch is certified (feasible or not) in one step; steps never go below ``tol``,
+    so each boundary is placed within ``tol``. Returns ``(length (M,), zmin, zmax, uncertain
+    (M,))``: the collision-free length per column, the lowest and highest collision-free z
+    reached, and the summed length of ``tol`` steps whose sign was taken from one sample.
+    """
+    obstacles = _obstacles(geom, orientation) if geom.collision.bodies else {}
+    k = lipschitz_z(geom)
+    seg_col, seg_a, seg_b = [], [], []
+    for j in range(lo.shape[1]):
+        on = count > j
+        seg_col.append(np.flatnonzero(on))
+        seg_a.append(lo[on, j])
+        seg_b.append(hi[on, j])
+    col = np.concatenate(seg_col)
+    z = np.concatenate(seg_a).astype(float)
+    end = np.concatenate(seg_b).astype(float)
+    length = np.zeros(len(cols))
+    uncertain = np.zeros(len(cols))
+    zmin, zmax = np.inf, -np.inf
+    active = np.flatnonzero(end > z)
+    while active.size:
+        pts = np.c_[cols[col[active], :2], z[active]]
+        m = collision_margin_at(geom, orientation, pts, obstacles)
+        step = np.maximum(np.abs(m) / k, tol)
+        step = np.minimum(step, end[active] - z[active])
+        ok = m >= 0
+        np.add.at(length, col[active[ok]], step[ok])
+        np.add.at(uncertain, col[active], np.where(np.abs(m) / k < tol, step, 0.0))
+        if ok.any():
+            zmin = min(zmin, float(z[active[ok]].min()))
+            zmax = max(zmax, float((z[active[ok]] + step[ok]).max()))
+        z[active] += step
+        active = active[end[active] - z[active] > 1e-12]
+    return length, zmin, zmax, uncertain
