@@ -307,3 +307,31 @@ def test_setpoint_checker_refuses_a_pose_in_the_fixture(example):
     with pytest.raises(SafetyViolation) as exc:
         chk.check_static(np.array([16.0, 0, 0, 0, 0, 0]))
     assert "payload" in str(exc.value) and "fixture" in str(exc.value)
+
+
+def test_workspace_columns_restricted_by_a_verified_march(example):
+    """The march's collision-free length of a column agrees with dense sampling of the same
+    column (exact feasibility every 0.01 mm) to the march tolerance; the map, the cloud and the
+    volume shrink where the fixture cuts."""
+    from hexview._workspace.collide import MARCH_TOL, restrict_columns
+    from hexview._workspace.lines import column_sets, leg_sets
+    from hexview.workspace import live_cloud, translational_workspace
+
+    cols = np.array([[20.0, 0.0], [10.0, 30.0], [-40.0, -5.0], [0.0, 0.0]])
+    cs = column_sets(leg_sets(example, (0.0, 0.0, 0.0)), cols)
+    length, *_ = restrict_columns(example, (0.0, 0.0, 0.0), cols, cs.lo, cs.hi, cs.count)
+    for c in range(len(cols)):
+        z = np.arange(cs.lo[c, 0], cs.hi[c, 0], 0.01) + 0.005
+        ok = feasible(example, np.c_[np.broadcast_to(cols[c], (len(z), 2)), z,
+                                     np.zeros((len(z), 3))])
+        assert abs(length[c] - ok.sum() * 0.01) <= 2 * MARCH_TOL + 0.02, c
+    # the fixture cuts these columns: wholly (payload), partly (payload, leg 1), not at all
+    assert length[0] == 0 and length[1] < cs.length[1] - 5 and length[2] < cs.length[2] - 5
+    assert length[3] == pytest.approx(cs.length[3])
+    full = translational_workspace(without_bodies(example, "fixture"), step=4.0)
+    cut = translational_workspace(example, step=4.0)
+    assert cut.volume_mm3 < 0.8 * full.volume_mm3 and "collisions" in cut.info
+    assert cut.extent["x"][1] <= 14.0 + 4.0 and full.extent["x"][1] > 50
+    cloud = live_cloud(example, n_points=4000)
+    assert feasible(example, np.c_[cloud.points, np.zeros((len(cloud.points), 3))]).all()
+    assert cloud.points[:, 0].max() <= 14.0 + 1e-9

@@ -35,8 +35,12 @@ def motion_radius(geom: Geometry) -> float:
 
 
 def body_margins_along(geom: Geometry, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """``body_collision`` margins along consecutive poses (mm; NaN where skipped as provably
-    clear), the binding pair per measured sample, and the number of samples measured."""
+    """``body_collision`` margins along consecutive poses (mm; NaN where not measured because
+    provably clear), the binding pair per measured sample, and the number measured.
+
+    A sample is measured only when the compiled broad phase cannot clear it (some pair's
+    lower bound is below its clearance) and no earlier measurement covers it by the motion
+    bound."""
     from hexview.collision import _model
 
     scene = _model(geom).scene
@@ -50,22 +54,22 @@ def body_margins_along(geom: Geometry, poses: np.ndarray) -> tuple[np.ndarray, n
                 + np.radians(np.abs(np.diff(poses[:, 3:], axis=0)).sum(axis=1))
                 * motion_radius(geom))
     reach = np.cumsum(2.0 * step)  # bound on any pair's gap change from sample 0
+    del step
     clear = scene.clearances
-    block, lb_lo, lb = 4096, -1, None
-    k = 0
+    block = 65_536
+    lb_min = np.empty(n)
+    for lo in range(0, n, block):
+        lb_min[lo:lo + block] = (scene.lower_bounds(poses[lo:lo + block]) - clear).min(axis=1)
     measured = 0
-    while k < n:
-        if lb is None or not lb_lo <= k < lb_lo + block:  # broad phase a block at a time
-            lb_lo = k
-            lb = scene.lower_bounds(poses[k:k + block]) - clear
-        m, p = scene.gaps(poses[k:k + 1], lb=lb[k - lb_lo:k - lb_lo + 1])
+    covered = -1  # samples up to here are proven clear by the last measurement
+    for k in np.flatnonzero(lb_min < 0):
+        if k <= covered:
+            continue
+        m, p = scene.gaps(poses[k:k + 1])
         margin[k], pair[k] = m[0], p[0]
         measured += 1
-        if m[0] < 0 or not np.isfinite(m[0]):
-            k += 1 if m[0] < 0 else n
-            continue
-        # first sample whose accumulated motion could have used up the margin
-        k = max(k + 1, int(np.searchsorted(reach, reach[k] + m[0], side="right")))
+        if m[0] > 0:  # clear while the accumulated motion stays below the margin
+            covered = int(np.searchsorted(reach, reach[k] + m[0], side="right")) - 1
     return margin, pair, measured
 
 
