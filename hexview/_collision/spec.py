@@ -200,3 +200,23 @@ def collision_to_toml(spec: CollisionSpec) -> tuple[list[str], list[str]]:
                    "transform = [" + ", ".join(repr(float(v)) for v in b.transform) + "]",
                    f"clearance = {b.clearance!r}"]
     return legs, bodies
+
+
+def replace_body_mesh(geom: Any, name: str, mesh_path: Path, frame: str = "platform") -> Any:
+    """A copy of ``geom`` whose body ``name`` has the mesh of ``mesh_path`` (a new body in
+    ``frame`` at its origin, clearance 0, when there is none of that name). Raises
+    GeometryError for a missing or open mesh (naming the file and the body)."""
+    source = geom.source
+    key = f"body[{name}].mesh"
+    mesh = load_mesh(Path(mesh_path), key, source)
+    spec = geom.collision or CollisionSpec()
+    bodies = list(spec.bodies)
+    for k, b in enumerate(bodies):
+        if b.name == name:
+            bodies[k] = Body(name, mesh, b.frame, b.transform, b.clearance, str(mesh_path))
+            break
+    else:
+        if frame not in FRAMES:
+            raise _Err(source)(f"body[{name}].frame", f"must be one of {', '.join(FRAMES)}")
+        bodies.append(Body(name, mesh, frame, np.zeros(6), 0.0, str(mesh_path)))
+    return geom.replace(collision=spec.replace_bodies(tuple(bodies)))

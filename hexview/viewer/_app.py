@@ -138,6 +138,7 @@ class HexapodViewer:
         self.server.initial_camera.look_at = look
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.scene = HexapodScene(self.server.scene, geometry)
+        self._extra_state["collision"] = lambda: self.scene.collision.last
         self.server.on_client_connect(lambda _c: self.write_state())
         self.server.on_client_disconnect(lambda _c: self.write_state())
 
@@ -220,6 +221,10 @@ class HexapodViewer:
         if changed:
             self._pose_changed(source)
         return changed
+
+    def request_redraw(self) -> None:
+        """Draw the current pose again (after a display option changed)."""
+        self._worker.request()
 
     def _pose_changed(self, source: object) -> None:
         self._worker.request()

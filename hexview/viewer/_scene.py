@@ -5,7 +5,8 @@ panels can attach children):
 
 - ``/ground`` grid, ``/base`` (frame, plate, base joints),
 - ``/platform`` (moves with the pose; children ``plate``, ``joints/<i>``, ``frame``),
-- ``/legs/<i>/body`` and ``/legs/<i>/rod`` (i = 1..6), ``/legs/binding`` label.
+- ``/legs/<i>/body`` and ``/legs/<i>/rod`` (i = 1..6), ``/legs/binding`` label,
+- the user's bodies and the collision label (:mod:`hexview.viewer._collision_nodes`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import viser
 from hexview.constraints import ConstraintReport
 from hexview.geometry import Geometry
 from hexview.viewer import _scene_math as sm
+from hexview.viewer._collision_nodes import CollisionNodes
 
 __all__ = ["HexapodScene", "PoseFrame"]
 
@@ -55,6 +57,7 @@ class HexapodScene:
         self.bodies: list[viser.CylinderHandle] = []
         self.rods: list[viser.CylinderHandle] = []
         self.binding_label: viser.LabelHandle
+        self.collision = CollisionNodes(scene)
         scene.set_up_direction("+z")
         self.build(geometry)
 
@@ -117,6 +120,7 @@ class HexapodScene:
         self._static += self.bodies + self.rods
         self.binding_label = sc.add_label("/legs/binding", text="", position=(0.0, 0.0, 0.0))
         self._static.append(self.binding_label)
+        self.collision.build(geom)
 
     # -- per-pose update ---------------------------------------------------------------------
     def update(self, server: viser.ViserServer, geom: Geometry, frame: PoseFrame) -> None:
@@ -139,8 +143,9 @@ class HexapodScene:
                 rod.height = float(legs.rod_length[i])
             c = int(frame.report.binding_constraint[0])
             m = float(frame.report.margins[0, k, c])
-            unit = ("mm", "mm", "°", "°")[c]
+            unit = ("mm", "mm", "°", "°", "mm", "mm")[c]
             name = sm.SHORT_NAMES[c]
             verb = "over" if m < 0 else "margin"
             self.binding_label.text = f"leg {k + 1}: {name} {verb} {abs(m):.2f} {unit}"
             self.binding_label.position = 0.5 * (legs.base[k] + legs.top[k])
+            self.collision.update(geom, frame.pose, frame.report)

@@ -47,7 +47,7 @@ RED = np.array([215, 35, 35], dtype=float)
 #: amber when 35 % of the home margin is left, green from 70 % on.
 COLOR_STOPS = (0.0, 0.35, 0.7)
 #: Short constraint names for readouts and labels, in :data:`CONSTRAINTS` order.
-SHORT_NAMES = ("stroke low", "stroke high", "base tilt", "plat tilt")
+SHORT_NAMES = ("stroke low", "stroke high", "base tilt", "plat tilt", "leg clash", "body clash")
 
 
 def quat_from_matrix(rot: np.ndarray) -> np.ndarray:

@@ -55,7 +55,18 @@ class GeometryPanel:
                                               hint="joint inclination limit, deg")
             self.message = gui.add_markdown("")
             self.info = gui.add_markdown(limits_markdown(app.state.snapshot()))
+            with gui.add_folder("Collision bodies", expand_by_default=False):
+                self.show_clearances = gui.add_checkbox(
+                    "show clearances", True, hint="label the closest pair's clearance")
+                self.body_name = gui.add_text("body name", initial_value="",
+                                              hint="an existing body to replace, or a new one")
+                self.body_mesh = gui.add_text("mesh file", initial_value="",
+                                              hint="STL/GLB/OBJ/PLY on the server machine, mm")
+                self.body_frame = gui.add_dropdown("frame", ("platform", "world", "base"))
+                self.body_load = gui.add_button("Load body mesh")
         self.load.on_click(self._on_load)
+        self.show_clearances.on_update(self._on_show_clearances)
+        self.body_load.on_click(self._on_body_load)
         self.stroke.on_update(self._on_limits)
         self.inclination.on_update(self._on_limits)
         app.on_geometry(self._on_geometry)
@@ -105,6 +116,32 @@ class GeometryPanel:
             self.inclination.value = g.max_inclination
         finally:
             self._syncing = False
+
+    def _on_show_clearances(self, _event: viser.GuiEvent) -> None:
+        self.app.scene.collision.show_clearances = bool(self.show_clearances.value)
+        self.app.request_redraw()
+
+    def load_body(self, name: str, mesh_path: str | Path, frame: str = "platform",
+                  event: viser.GuiEvent | None = None) -> bool:
+        """Load or replace body ``name``'s mesh (a new body goes into ``frame`` at its origin);
+        False (and a message) on error."""
+        from hexview._collision.spec import replace_body_mesh
+
+        try:
+            geom = replace_body_mesh(self.app.geometry, name, Path(mesh_path).expanduser(), frame)
+            self.app.set_geometry(geom)
+        except GeometryError as exc:
+            self._notify(str(exc), event, error=True)
+            return False
+        self._notify(f"body `{name}`: mesh `{mesh_path}`", event, error=False)
+        return True
+
+    def _on_body_load(self, event: viser.GuiEvent) -> None:
+        name, path = self.body_name.value.strip(), self.body_mesh.value.strip()
+        if not name or not path:
+            self._notify("type a body name and a mesh file first", event, error=True)
+            return
+        self.load_body(name, path, str(self.body_frame.value), event)
 
     def _on_geometry(self, snap: Snapshot) -> None:
         self._show(snap.geometry)
