@@ -335,3 +335,31 @@ def test_workspace_columns_restricted_by_a_verified_march(example):
     cloud = live_cloud(example, n_points=4000)
     assert feasible(example, np.c_[cloud.points, np.zeros((len(cloud.points), 3))]).all()
     assert cloud.points[:, 0].max() <= 14.0 + 1e-9
+
+
+def test_viewer_replaces_a_body_mesh_and_draws_collisions(example, tmp_path):
+    from hexview.viewer import HexapodViewer
+
+    small = trimesh.creation.box((20.0, 20.0, 20.0))
+    small.export(tmp_path / "small.stl")
+    broken = small.copy()
+    broken.update_faces(np.arange(len(small.faces)) != 3)
+    broken.export(tmp_path / "broken.stl")
+    app = HexapodViewer(example, port=0, hdri=False, cloud_points=2_000, panels=None)
+    try:
+        panel = app.panels["GeometryPanel"]
+        assert not panel.load_body("payload", tmp_path / "broken.stl")
+        assert "not watertight" in panel.message.content
+        assert panel.load_body("payload", tmp_path / "small.stl")
+        assert len(app.geometry.collision.bodies[0].mesh.faces) == 12
+        app.set_pose(np.array([30.0, 0, 0, 0, 0, 0]))  # the small payload now fits past x=14
+        assert app.wait_idle(30)
+        last = app.scene.collision.last
+        assert last["colliding"] is False and "fixture" in last["pair"]
+        assert app.scene.collision._nodes["payload"].color == (235, 140, 30)
+        app.set_pose(np.array([70.0, 0, 0, 0, 0, 0]))  # 5 mm inside (beyond the stroke, too)
+        assert app.wait_idle(30)
+        assert app.scene.collision.last["colliding"] is True
+        assert app.scene.collision._nodes["fixture"].color == (225, 25, 25)
+    finally:
+        app.stop()

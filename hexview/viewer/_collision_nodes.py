@@ -30,7 +30,8 @@ class CollisionNodes:
         self.show_clearances = True
         self.last: dict | None = None  # for the state file
 
-    def build(self, geom: Geometry) -> None:
+    def clear(self) -> None:
+        """Remove the nodes (before the platform frame, their parent, goes)."""
         for h in self._nodes.values():
             h.remove()
         self._nodes = {}
@@ -38,6 +39,9 @@ class CollisionNodes:
             self._label.remove()
             self._label = None
         self.last = None
+
+    def build(self, geom: Geometry) -> None:
+        self.clear()
         spec = geom.collision
         if spec is None or not spec.bodies:
             return

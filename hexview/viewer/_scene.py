@@ -65,6 +65,7 @@ class HexapodScene:
     def build(self, geom: Geometry) -> None:
         """(Re)create every node for a geometry, at the home pose."""
         # Children first: removing a parent already removes its children in viser.
+        self.collision.clear()
         for h in reversed(self._static):
             h.remove()
         self._static = []

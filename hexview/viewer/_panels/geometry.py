@@ -77,16 +77,20 @@ class GeometryPanel:
             event.client.add_notification("Geometry not changed", text, color="red",
                                           auto_close_seconds=8.0)
 
-    def load_path(self, path: str | Path, event: viser.GuiEvent | None = None) -> bool:
-        """Load a geometry file into the viewer; False (and a message) on error."""
+    def _switch(self, make, done: str, event: viser.GuiEvent | None) -> bool:
+        """Switch to the geometry ``make()`` builds; False (and the error shown) if it fails."""
         try:
-            geom = load_geometry(Path(path).expanduser())
-            self.app.set_geometry(geom)
+            self.app.set_geometry(make())
         except GeometryError as exc:
             self._notify(str(exc), event, error=True)
             return False
-        self._notify(f"loaded `{geom.source}`", event, error=False)
+        self._notify(done, event, error=False)
         return True
+
+    def load_path(self, path: str | Path, event: viser.GuiEvent | None = None) -> bool:
+        """Load a geometry file into the viewer; False (and a message) on error."""
+        path = Path(path).expanduser()
+        return self._switch(lambda: load_geometry(path), f"loaded `{path}`", event)
 
     def _on_load(self, event: viser.GuiEvent) -> None:
         if not self.path.value.strip():
@@ -127,14 +131,9 @@ class GeometryPanel:
         False (and a message) on error."""
         from hexview._collision.spec import replace_body_mesh
 
-        try:
-            geom = replace_body_mesh(self.app.geometry, name, Path(mesh_path).expanduser(), frame)
-            self.app.set_geometry(geom)
-        except GeometryError as exc:
-            self._notify(str(exc), event, error=True)
-            return False
-        self._notify(f"body `{name}`: mesh `{mesh_path}`", event, error=False)
-        return True
+        path = Path(mesh_path).expanduser()
+        return self._switch(lambda: replace_body_mesh(self.app.geometry, name, path, frame),
+                            f"body `{name}`: mesh `{mesh_path}`", event)
 
     def _on_body_load(self, event: viser.GuiEvent) -> None:
         name, path = self.body_name.value.strip(), self.body_mesh.value.strip()
