@@ -69,7 +69,7 @@ def main() -> None:
 
     m = int(args.hours * 3600 * 2000)
     t = np.arange(m) / 2000.0
-    amp = np.array([6.0, 30.0, 4.0, 1.0, 1.5, 2.0])
+    amp = np.array([5.0, 12.0, 3.0, 1.0, 1.0, 2.0])
     mid = np.array([3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     w = 2 * np.pi / np.array([60.0, 45.0, 30.0, 50.0, 70.0, 90.0])
     arg = w * t[:, None]

@@ -58,10 +58,22 @@ class AxisLimit:
     max_constraint: str
     min_bounded: bool = True
     max_bounded: bool = True
+    #: For a collision constraint: what touches, e.g. "payload–fixture" (leg is then a leg of
+    #: the pair, 0 when two bodies touch); "" otherwise.
+    min_pair: str = ""
+    max_pair: str = ""
 
     @property
     def unit(self) -> str:
         return AXIS_UNITS[AXES.index(self.axis)]
+
+    def binds(self, side: str) -> str:
+        """What binds at ``side`` ("min" or "max") in words: "leg 3 stroke_high",
+        "payload–fixture body_collision", or "none in bracket"."""
+        if not getattr(self, f"{side}_bounded"):
+            return "none in bracket"
+        pair, name = getattr(self, f"{side}_pair"), getattr(self, f"{side}_constraint")
+        return f"{pair} {name}" if pair else f"leg {getattr(self, f'{side}_leg')} {name}"
 
 
 def axis_limits(
@@ -158,6 +170,10 @@ def axis_limits(
     worst = np.argmin(flat, axis=1)
     legs, cons = worst // k + 1, worst % k
 
+    pairs = [""] * idx.size
+    for r in np.flatnonzero(cons >= 4):  # a collision binds: name the pair, a leg of it or 0
+        pairs[r], legs[r] = _pair_words(geom, poses_at(b_hi[r:r + 1, None])[0, 0],
+                                        CONSTRAINTS[cons[r]])
     out: dict[str, AxisLimit] = {}
     for j, a in enumerate(ax_idx):
         up, dn = 2 * j, 2 * j + 1
@@ -171,8 +187,23 @@ def axis_limits(
             max_constraint=CONSTRAINTS[cons[up]] if bounded[up] else "none",
             min_bounded=bool(bounded[dn]),
             max_bounded=bool(bounded[up]),
+            min_pair=pairs[dn] if bounded[dn] else "",
+            max_pair=pairs[up] if bounded[up] else "",
         )
     return out
+
+
+def _pair_words(geom: Geometry, pose: np.ndarray, constraint: str) -> tuple[str, int]:
+    """("payload–fixture", leg of the pair or 0) of the binding collision pair at a pose."""
+    from hexview import collision as col
+
+    cm = col.collision_margins(geom, pose[None])
+    if constraint == "leg_collision":
+        code = int(cm.leg_code[0])
+        i, ki, j, kj = col._model(geom).legs.describe(code)
+        return f"leg {i} {ki}–leg {j} {kj}", i
+    a, b = col.body_pair_names(geom, int(cm.body_pair[0]))
+    return f"{a}–{b}", col.binding_leg_of_pair(geom, constraint, int(cm.body_pair[0]))
 
 
 def format_like_paper(value: float, digits: int = 2) -> str:

@@ -256,6 +256,8 @@ def test_axis_limits_with_and_without_fixture(example):
     free = axis_limits(without_bodies(example, "fixture"), axes=("x", "ry"))
     assert with_f["x"].max == pytest.approx(14.0, abs=1e-3)  # 15 mm gap − 1 mm clearance
     assert with_f["x"].max_constraint == "body_collision"
+    assert with_f["x"].max_pair == "payload–fixture" and with_f["x"].max_leg == 0
+    assert with_f["x"].binds("max") == "payload–fixture body_collision"
     assert free["x"].max > 50 and free["x"].max_constraint != "body_collision"
     assert with_f["ry"].max < free["ry"].max
     assert with_f["x"].min == pytest.approx(free["x"].min)

@@ -55,8 +55,8 @@ def run(args: argparse.Namespace) -> int:
     for name, lim in limits.items():
         table.add_row(
             name, fmt(lim.min), fmt(lim.max), lim.unit,
-            f"leg {lim.min_leg} {lim.min_constraint}" if lim.min_bounded else "none in bracket",
-            f"leg {lim.max_leg} {lim.max_constraint}" if lim.max_bounded else "none in bracket",
+            lim.binds("min"),
+            lim.binds("max"),
         )
     Console().print(table)
     return 0

@@ -32,7 +32,7 @@ def limits_markdown(snap: Snapshot) -> str:
     for axis, unit in zip(AXES, AXIS_UNITS, strict=True):
         lim = snap.limits[axis]
         lines.append(f"| {axis} ({unit}) | {lim.min:.3f} | {lim.max:.3f} | "
-                     f"leg {lim.max_leg} {lim.max_constraint} |")
+                     f"{lim.binds('max')} |")
     return "\n".join(lines)
 
 
