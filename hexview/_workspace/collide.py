@@ -84,6 +84,91 @@ def _fixed_hulls(scene) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _plane_max(planes, count, x, y, z):  # pragma: no cover - compiled
+    best = -np.inf
+    for k in range(count):
+        v = planes[k, 0] * x + planes[k, 1] * y + planes[k, 2] * z + planes[k, 3]
+        if v > best:
+            best = v
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _decide_kernel(pts, lb, rot, base, plat, home_z, body_len, clear, exact_bound, pair_radius,
+                   radii, obs_pair, obs_planes, obs_count, hull_pair, hull_leg, hull_kind,
+                   hull_planes, hull_count, body, need):  # pragma: no cover - compiled
+    """Per translation: decide every pair from its bounds where possible (see
+    :func:`collision_margin_at`); ``lb`` is overwritten with the per-pair values to hand to the
+    branch and bound where ``need``."""
+    n_pairs = lb.shape[1]
+    ub = np.empty(n_pairs)
+    for n in range(pts.shape[0]):
+        x, y, z = pts[n, 0], pts[n, 1], pts[n, 2]
+        for p in range(n_pairs):
+            lb[n, p] -= clear[p]
+            ub[p] = np.inf
+        for o in range(obs_pair.shape[0]):
+            p = obs_pair[o]
+            sd = _plane_max(obs_planes[o], obs_count[o], x, y, z)
+            lb[n, p] = max(lb[n, p], sd - clear[p])  # both are lower bounds
+            if sd < 0.0:  # inside the convex obstacle: sd is the exact gap
+                ub[p] = sd - clear[p]
+        for h in range(hull_pair.shape[0]):
+            p, i, kd = hull_pair[h], hull_leg[h], hull_kind[h]
+            px, py, pz = plat[i, 0], plat[i, 1], plat[i, 2]
+            lx = x + rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz - base[i, 0]
+            ly = y + rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz - base[i, 1]
+            lz = z + home_z + rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz - base[i, 2]
+            f = 1.0 if kd == 0 else body_len / np.sqrt(lx * lx + ly * ly + lz * lz)
+            sd = _plane_max(hull_planes[h], hull_count[h], base[i, 0] + f * lx,
+                            base[i, 1] + f * ly, base[i, 2] + f * lz)
+            if sd < 0.0:  # the capsule's far end is inside the convex fixed body
+                ub[p] = min(ub[p], sd - radii[kd] - clear[p])
+        best = np.inf
+        all_decided = True
+        for p in range(n_pairs):
+            v = lb[n, p]
+            decided = (v >= 0.0 or ub[p] < 0.0
+                       or (exact_bound[p] and v + clear[p] + pair_radius[p] > 0.0))
+            if ub[p] < 0.0:
+                v = ub[p]
+            if decided:
+                best = min(best, v)
+                lb[n, p] = v
+            else:
+                all_decided = False
+        if best < 0.0 or all_decided:
+            body[n] = best
+            need[n] = False
+        else:
+            need[n] = True
+
+
+def _decide_tables(geom: Geometry, scene, obstacles) -> tuple:
+    """Padded plane tables for :func:`_decide_kernel` (cached on the scene per orientation)."""
+    hulls = getattr(scene, "_fixed_hulls", None)
+    if hulls is None:
+        hulls = scene._fixed_hulls = _fixed_hulls(scene)
+    hull_rows = [(p, pair.a[1], pair.a[2], hulls[pair.b[1]])
+                 for p, pair in enumerate(scene.pairs)
+                 if pair.a[0] == "leg" and pair.b[1] in hulls]
+
+    def pad(planes: list) -> tuple[np.ndarray, np.ndarray]:
+        k = max([len(n) for n, _ in planes] + [1])
+        out = np.zeros((len(planes), k, 4))
+        for j, (nrm, off) in enumerate(planes):
+            out[j, :len(nrm), :3], out[j, :len(nrm), 3] = nrm, off
+        return out, np.array([len(nrm) for nrm, _ in planes], np.int64)
+
+    obs_planes, obs_count = pad(list(obstacles.values()))
+    hull_planes, hull_count = pad([h[3] for h in hull_rows])
+    i64 = np.int64
+    return (np.array(list(obstacles), i64), obs_planes, obs_count,
+            np.array([h[0] for h in hull_rows], i64), np.array([h[1] for h in hull_rows], i64),
+            np.array([h[2] for h in hull_rows], i64), hull_planes, hull_count)
+
+
 def collision_margin_at(geom: Geometry, orientation, pts: np.ndarray,
                         obstacles=None) -> np.ndarray:
     """Collision margin (mm, the smaller of ``leg_collision`` and ``body_collision``) of the
@@ -92,12 +177,15 @@ def collision_margin_at(geom: Geometry, orientation, pts: np.ndarray,
     Where ≥ 0, a lower bound of the true margin (the pose is certainly clear); where < 0, an
     upper bound of it (the pose certainly collides): the exact value where an fcl query or a
     convex obstacle gave it, otherwise the depth of a leg's end inside a convex fixed body.
-    Both are what a feasibility test and the Lipschitz march need."""
+    Both are what a feasibility test and the Lipschitz march need. A pair is decided without
+    a query where its bound clears it, where it certainly collides, or where its bound is its
+    exact gap (a leg capsule against a fixed box, its axis outside the box)."""
     from hexview.collision import _model
-    from hexview.kinematics import leg_vectors
+    from hexview.kinematics import rotation_from_angles
 
-    pts = np.asarray(pts, float).reshape(-1, 3)
+    pts = np.ascontiguousarray(np.asarray(pts, float).reshape(-1, 3))
     n = len(pts)
+    orientation = tuple(float(a) for a in orientation)
     poses = np.c_[pts, np.broadcast_to(np.asarray(orientation, float), (n, 3))]
     model = _model(geom)
     out = np.full(n, np.inf)
@@ -106,47 +194,22 @@ def collision_margin_at(geom: Geometry, orientation, pts: np.ndarray,
     scene = model.scene
     if scene is None or n == 0:
         return out
-    if obstacles is None:
-        obstacles = _obstacles(geom, orientation)
-    clear = scene.clearances
-    lb = scene.lower_bounds(poses) - clear
-    ub = np.full(lb.shape, np.inf)  # upper bounds, kept only where negative
-    for p, (normals, offsets) in obstacles.items():
-        sd = max_plane(pts, (normals, offsets))
-        lb[:, p] = np.maximum(lb[:, p], sd - clear[p])  # both are lower bounds
-        ub[:, p] = np.where(sd < 0, sd - clear[p], np.inf)  # inside C: sd is the exact gap
-    hulls = getattr(scene, "_fixed_hulls", None)
-    if hulls is None:
-        hulls = scene._fixed_hulls = _fixed_hulls(scene)
-    if hulls:
-        vec = leg_vectors(geom, poses)
-        spec = geom.collision
-        for p, pair in enumerate(scene.pairs):
-            if pair.a[0] != "leg" or pair.b[1] not in hulls:
-                continue
-            i, kind = pair.a[1], pair.a[2]
-            v = vec[:, i]
-            if kind == 1:
-                v = v * (spec.body_length / np.linalg.norm(v, axis=1))[:, None]
-            normals, offsets = hulls[pair.b[1]]
-            end = geom.base_joints[i] + v  # the capsule's far end (the base end is fixed)
-            sd = max_plane(end, (normals, offsets))
-            r = scene.leg_radii[kind]
-            ub[:, p] = np.minimum(ub[:, p], np.where(sd < 0, sd - r - clear[p], np.inf))
-    # a pair is decided where its bound clears it, where it certainly collides (ub < 0), or
-    # where its bound is its exact gap (a leg against a fixed box, outside it)
-    axis_out = lb + clear + scene.pair_radius > 0  # (for leg pairs: the axis misses the box)
-    decided = (lb >= 0) | (ub < 0) | (scene.exact_bound[None, :] & axis_out)
-    value = np.where(ub < 0, ub, lb)
-    best = np.where(decided, value, np.inf).min(axis=1)
-    body = np.where(decided.all(axis=1) | (best < 0), best, np.inf)
-    need = ~np.isfinite(body) | (~decided.all(axis=1) & (best >= 0))
-    need &= ~(best < 0)
+    cache = getattr(scene, "_decide_cache", None)
+    if cache is None or cache[0] != orientation:
+        obs = obstacles if obstacles is not None else _obstacles(geom, orientation)
+        cache = scene._decide_cache = (orientation, _decide_tables(geom, scene, obs))
+    spec = geom.collision
+    lb = scene.lower_bounds(poses)
+    body = np.empty(n)
+    need = np.empty(n, dtype=np.bool_)
+    _decide_kernel(pts, lb, rotation_from_angles(np.asarray(orientation, float)),
+                   geom.base_joints, geom.platform_joints, geom.home_z,
+                   spec.body_length if spec.body_radius > 0 else 0.0, scene.clearances,
+                   scene.exact_bound, scene.pair_radius, np.array(scene.leg_radii, float),
+                   *cache[1], body, need)
     if need.any():
         idx = np.flatnonzero(need)
-        lb_d = np.where(decided[idx], value[idx], lb[idx])  # decided pairs: their value
-        m, _ = scene.gaps(poses[idx], feasible_only=True, lb=lb_d)
-        body[idx] = m
+        body[idx] = scene.gaps(poses[idx], feasible_only=True, lb=lb[idx])[0]
     return np.minimum(out, body)
 
 
