@@ -27,6 +27,7 @@ __all__ = [
     "CollisionMargins",
     "collision_margins",
     "describe_collision",
+    "describe_constraint",
     "has_collision",
     "leg_clearance",
     "without_bodies",
@@ -150,6 +151,14 @@ def binding_leg_of_pair(geom: Geometry, constraint: str, code: int) -> int:
         return _model(geom).legs.describe(code)[0]
     p = _model(geom).scene.pairs[int(code)]
     return p.a[1] + 1 if p.a[0] == "leg" else 0
+
+
+def describe_constraint(geom: Geometry, pose: np.ndarray, constraint: str) -> str:
+    """The binding pair of one collision constraint at one pose, in words."""
+    m = collision_margins(geom, np.asarray(pose, float).reshape(1, 6))
+    if constraint == "leg_collision":
+        return describe_leg_code(geom, int(m.leg_code[0]), float(m.leg[0]))
+    return describe_body_pair(geom, int(m.body_pair[0]), float(m.body[0]))
 
 
 def describe_collision(geom: Geometry, pose: np.ndarray) -> str:

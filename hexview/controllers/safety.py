@@ -143,9 +143,9 @@ class SetpointChecker:
             name = CONSTRAINTS[int(c)]
             what = f"of leg {leg + 1}"
             if c >= 4:  # a collision: name the pair ("payload is 0.4 mm inside fixture")
-                from hexview.collision import describe_collision
+                from hexview.collision import describe_constraint
 
-                what = f"({describe_collision(self.geometry, pose)})"
+                what = f"({describe_constraint(self.geometry, pose, name)})"
             raise SafetyViolation(
                 FaultKind.SETPOINT_LIMIT,
                 f"setpoint {_fmt(pose)} violates {name} {what} by "
