@@ -99,7 +99,10 @@ class WorkspaceMap:
     info: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        return {
+        extra = ({"collisions": self.info["collisions"],
+                  "volume_without_collisions_mm3": self.info["volume_without_collisions_mm3"]}
+                 if "collisions" in self.info else {})
+        return extra | {
             "method": self.method,
             "step_mm": self.step,
             "orientation_deg": list(self.orientation),

@@ -141,6 +141,9 @@ def _print_table(geom, r: dict) -> None:
     table.add_row("volume", f"{r['volume_mm3']:.1f} mm³" + (f" ± {err:.1f}" if err else ""))
     for axis, (lo, hi) in r["extent"].items():
         table.add_row(f"extent {axis}", f"{lo:.3f} … {hi:.3f} mm")
+    if r.get("collisions"):
+        table.add_row("without collisions", f"{r['volume_without_collisions_mm3']:.1f} mm³")
+        table.add_row("collisions", r["collisions"])
     table.add_row("grid points", f"{r['grid_points']}")
     table.add_row("seconds", f"{r['seconds']:.3f}")
     if r.get("out"):
