@@ -334,6 +334,18 @@ def test_workspace_columns_restricted_by_a_verified_march(example):
     cut = translational_workspace(example, step=4.0)
     assert cut.volume_mm3 < 0.8 * full.volume_mm3 and "collisions" in cut.info
     assert cut.extent["x"][1] <= 14.0 + 4.0 and full.extent["x"][1] > 50
+    # the translation-space classification (bounds, convex obstacle, facet feet) agrees with
+    # the exact constraint evaluation, also in the clearance band next to the fixture
+    from hexview._workspace.collide import collision_margin_at
+    from hexview.workspace import sample_columns_stratified
+
+    pts, _ = sample_columns_stratified(example, (0.0, 0.0, 0.0), 3000, seed=1)
+    band = np.c_[np.random.default_rng(2).uniform(13.0, 15.0, 400),
+                 np.random.default_rng(3).uniform(-30, 30, 400), np.zeros(400)]
+    pts = np.concatenate([pts, band])
+    poses = np.c_[pts, np.zeros((len(pts), 3))]
+    assert ((collision_margin_at(example, (0.0, 0.0, 0.0), pts) >= 0)
+            == (raw_margins(example, poses)[:, 0, 4:].min(axis=1) >= 0)).all()
     cloud = live_cloud(example, n_points=4000)
     assert feasible(example, np.c_[cloud.points, np.zeros((len(cloud.points), 3))]).all()
     assert cloud.points[:, 0].max() <= 14.0 + 1e-9

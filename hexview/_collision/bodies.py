@@ -117,6 +117,22 @@ def bounds_kernel(poses, base, plat, home_z, body_len, sph_c, sph_r, moving, box
                         da = vx if a == 0 else (vy if a == 1 else vz)
                         lo_, hi_ = min(e0, e0 + da), max(e0, e0 + da)
                         gap = max(gap, box_lo[kb, a] - hi_, lo_ - box_hi[kb, a])
+                    if gap - r < clear[p]:  # the edge-cross separating axes u = v × e_a
+                        for a in range(3):
+                            ux = 0.0 if a == 0 else (vz if a == 1 else -vy)
+                            uy = (-vz if a == 0 else 0.0) if a != 2 else vx
+                            uz = vy if a == 0 else (-vx if a == 1 else 0.0)
+                            nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+                            if nu < 1e-12:
+                                continue
+                            cx = 0.5 * (box_lo[kb, 0] + box_hi[kb, 0])
+                            cy = 0.5 * (box_lo[kb, 1] + box_hi[kb, 1])
+                            cz = 0.5 * (box_lo[kb, 2] + box_hi[kb, 2])
+                            ext = 0.5 * (abs(ux) * (box_hi[kb, 0] - box_lo[kb, 0])
+                                         + abs(uy) * (box_hi[kb, 1] - box_lo[kb, 1])
+                                         + abs(uz) * (box_hi[kb, 2] - box_lo[kb, 2]))
+                            sep = abs(ux * (ax - cx) + uy * (ay - cy) + uz * (az - cz)) - ext
+                            gap = max(gap, sep / nu)
                     if gap - r < clear[p]:  # close: the exact distance
                         gap = _seg_box_dist(base[i], ends[i, kd], box_lo[kb], box_hi[kb])
                     out[n, p] = gap - r

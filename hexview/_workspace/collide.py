@@ -22,6 +22,9 @@ from hexview.geometry import Geometry
 
 #: Step (mm) below which the march along a column stops refining a boundary.
 MARCH_TOL = 0.02
+#: Obstacle bounds are evaluated up to this many strokes (beyond, the pose is far clear: the
+#: cloud's colour is the normalised geometric margin there, ≤ 1 stroke).
+_CAP_STROKES = 1.0
 
 
 def _obstacles(geom: Geometry, orientation) -> dict[int, tuple[np.ndarray, np.ndarray]]:
@@ -85,19 +88,37 @@ def _fixed_hulls(scene) -> dict[int, tuple[np.ndarray, np.ndarray]]:
 
 
 @numba.njit(cache=True, nogil=True)
-def _plane_max(planes, count, x, y, z):  # pragma: no cover - compiled
+def _plane_max(planes, count, x, y, z, cap):  # pragma: no cover - compiled
+    """(max_k plane_k(x, y, z), its k); stops early once a value reaches ``cap`` (then the
+    result is only known to be ≥ cap, which is all the callers need there)."""
     best = -np.inf
+    arg = 0
     for k in range(count):
         v = planes[k, 0] * x + planes[k, 1] * y + planes[k, 2] * z + planes[k, 3]
         if v > best:
-            best = v
-    return best
+            best, arg = v, k
+            if v >= cap:
+                break
+    return best, arg
 
 
 @numba.njit(cache=True, nogil=True)
-def _decide_kernel(pts, lb, rot, base, plat, home_z, body_len, clear, exact_bound, pair_radius,
-                   radii, obs_pair, obs_planes, obs_count, hull_pair, hull_leg, hull_kind,
-                   hull_planes, hull_count, body, need):  # pragma: no cover - compiled
+def _on_facet(planes, count, k, x, y, z, sd):  # pragma: no cover - compiled
+    """True when the foot of (x, y, z) on facet k lies on the polytope: then sd is its exact
+    distance to it (the nearest point is inside that facet)."""
+    fx = x - sd * planes[k, 0]
+    fy = y - sd * planes[k, 1]
+    fz = z - sd * planes[k, 2]
+    for j in range(count):
+        if planes[j, 0] * fx + planes[j, 1] * fy + planes[j, 2] * fz + planes[j, 3] > 1e-9:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _decide_kernel(pts, lb, rot, base, plat, home_z, body_len, clear, cap, exact_bound,
+                   pair_radius, radii, obs_pair, obs_planes, obs_count, hull_pair, hull_leg,
+                   hull_kind, hull_planes, hull_count, body, need):  # pragma: no cover - compiled
     """Per translation: decide every pair from its bounds where possible (see
     :func:`collision_margin_at`); ``lb`` is overwritten with the per-pair values to hand to the
     branch and bound where ``need``."""
@@ -110,10 +131,12 @@ def _decide_kernel(pts, lb, rot, base, plat, home_z, body_len, clear, exact_boun
             ub[p] = np.inf
         for o in range(obs_pair.shape[0]):
             p = obs_pair[o]
-            sd = _plane_max(obs_planes[o], obs_count[o], x, y, z)
+            sd, k = _plane_max(obs_planes[o], obs_count[o], x, y, z, cap)
             lb[n, p] = max(lb[n, p], sd - clear[p])  # both are lower bounds
             if sd < 0.0:  # inside the convex obstacle: sd is the exact gap
                 ub[p] = sd - clear[p]
+            elif sd < clear[p] and _on_facet(obs_planes[o], obs_count[o], k, x, y, z, sd):
+                ub[p] = sd - clear[p]  # nearest point inside facet k: sd is exact, too close
         for h in range(hull_pair.shape[0]):
             p, i, kd = hull_pair[h], hull_leg[h], hull_kind[h]
             px, py, pz = plat[i, 0], plat[i, 1], plat[i, 2]
@@ -121,8 +144,8 @@ def _decide_kernel(pts, lb, rot, base, plat, home_z, body_len, clear, exact_boun
             ly = y + rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz - base[i, 1]
             lz = z + home_z + rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz - base[i, 2]
             f = 1.0 if kd == 0 else body_len / np.sqrt(lx * lx + ly * ly + lz * lz)
-            sd = _plane_max(hull_planes[h], hull_count[h], base[i, 0] + f * lx,
-                            base[i, 1] + f * ly, base[i, 2] + f * lz)
+            sd, _ = _plane_max(hull_planes[h], hull_count[h], base[i, 0] + f * lx,
+                               base[i, 1] + f * ly, base[i, 2] + f * lz, 0.0)
             if sd < 0.0:  # the capsule's far end is inside the convex fixed body
                 ub[p] = min(ub[p], sd - radii[kd] - clear[p])
         best = np.inf
@@ -205,7 +228,8 @@ def collision_margin_at(geom: Geometry, orientation, pts: np.ndarray,
     _decide_kernel(pts, lb, rotation_from_angles(np.asarray(orientation, float)),
                    geom.base_joints, geom.platform_joints, geom.home_z,
                    spec.body_length if spec.body_radius > 0 else 0.0, scene.clearances,
-                   scene.exact_bound, scene.pair_radius, np.array(scene.leg_radii, float),
+                   _CAP_STROKES * geom.stroke + float(scene.clearances.max()), scene.exact_bound,
+                   scene.pair_radius, np.array(scene.leg_radii, float),
                    *cache[1], body, need)
     if need.any():
         idx = np.flatnonzero(need)
