@@ -58,10 +58,22 @@ class AxisLimit:
     max_constraint: str
     min_bounded: bool = True
     max_bounded: bool = True
+    #: For a collision constraint: what touches, e.g. "payload–fixture" (leg is then a leg of
+    #: the pair, 0 when two bodies touch); "" otherwise.
+    min_pair: str = ""
+    max_pair: str = ""
 
     @property
     def unit(self) -> str:
         return AXIS_UNITS[AXES.index(self.axis)]
+
+    def binds(self, side: str) -> str:
+        """What binds at ``side`` ("min" or "max") in words: "leg 3 stroke_high",
+        "payload–fixture body_collision", or "none in bracket"."""
+        if not getattr(self, f"{side}_bounded"):
+            return "none in bracket"
+        pair, name = getattr(self, f"{side}_pair"), getattr(self, f"{side}_constraint")
+        return f"{pair} {name}" if pair else f"leg {getattr(self, f'{side}_leg')} {name}"
 
 
 def axis_limits(
@@ -127,7 +139,7 @@ def axis_limits(
     n_steps = np.ceil(top / stp).astype(int)
     k_max = int(n_steps.max())
     dist = np.minimum(np.arange(1, k_max + 1)[None, :] * stp[:, None], top[:, None])
-    ok = raw_margins(geom, poses_at(dist)).min(axis=(-1, -2)) >= 0
+    ok = raw_margins(geom, poses_at(dist), feasible_only=True).min(axis=(-1, -2)) >= 0
     fails = ~ok
     bounded = fails.any(axis=1)
     first_bad = np.where(bounded, np.argmax(fails, axis=1), k_max - 1)
@@ -139,7 +151,8 @@ def axis_limits(
         """n halvings of every bounded ray at once: lo stays feasible, hi infeasible."""
         for _ in range(n):
             mid = 0.5 * (lo + hi)
-            mid_ok = raw_margins(geom, poses_at(mid[:, None]))[:, 0].min(axis=(-1, -2)) >= 0
+            mid_ok = raw_margins(geom, poses_at(mid[:, None]), feasible_only=True)[:, 0].min(
+                axis=(-1, -2)) >= 0
             lo = np.where(bounded & mid_ok, mid, lo)
             hi = np.where(bounded & ~mid_ok, mid, hi)
         return lo, hi
@@ -150,12 +163,17 @@ def axis_limits(
     # What binds: the constraint violated first just past the limit. A coarse bracket (the
     # paper's 8 halvings) can leave several violated at `hi`, so refine a copy further.
     _, b_hi = bisect(lo, hi, 40)
-    past = raw_margins(geom, poses_at(b_hi[:, None]))[:, 0]  # (R, 6, 4)
+    past = raw_margins(geom, poses_at(b_hi[:, None]))[:, 0]  # (R, 6, K)
     scale = _scales(geom)
-    flat = (past / scale).reshape(idx.size, 24)
+    k = scale.size
+    flat = (past / scale).reshape(idx.size, 6 * k)
     worst = np.argmin(flat, axis=1)
-    legs, cons = worst // 4 + 1, worst % 4
+    legs, cons = worst // k + 1, worst % k
 
+    pairs = [""] * idx.size
+    for r in np.flatnonzero(cons >= 4):  # a collision binds: name the pair, a leg of it or 0
+        pairs[r], legs[r] = _pair_words(geom, poses_at(b_hi[r:r + 1, None])[0, 0],
+                                        CONSTRAINTS[cons[r]])
     out: dict[str, AxisLimit] = {}
     for j, a in enumerate(ax_idx):
         up, dn = 2 * j, 2 * j + 1
@@ -169,8 +187,23 @@ def axis_limits(
             max_constraint=CONSTRAINTS[cons[up]] if bounded[up] else "none",
             min_bounded=bool(bounded[dn]),
             max_bounded=bool(bounded[up]),
+            min_pair=pairs[dn] if bounded[dn] else "",
+            max_pair=pairs[up] if bounded[up] else "",
         )
     return out
+
+
+def _pair_words(geom: Geometry, pose: np.ndarray, constraint: str) -> tuple[str, int]:
+    """("payload–fixture", leg of the pair or 0) of the binding collision pair at a pose."""
+    from hexview import collision as col
+
+    cm = col.collision_margins(geom, pose[None])
+    if constraint == "leg_collision":
+        code = int(cm.leg_code[0])
+        i, ki, j, kj = col._model(geom).legs.describe(code)
+        return f"leg {i} {ki}–leg {j} {kj}", i
+    a, b = col.body_pair_names(geom, int(cm.body_pair[0]))
+    return f"{a}–{b}", col.binding_leg_of_pair(geom, constraint, int(cm.body_pair[0]))
 
 
 def format_like_paper(value: float, digits: int = 2) -> str:
