@@ -13,7 +13,8 @@ from hexview.geometry import GeometryError
 __all__ = ["COMMANDS", "UserError", "build_parser", "main"]
 
 #: Subcommands in the order ``hexview --help`` lists them.
-COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle", "diagnose")
+COMMANDS = ("limits", "view", "workspace", "plan", "stream", "simulate", "settle", "diagnose",
+            "tolerance", "sweep", "diagnose-batch")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"hexview {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"hexview._commands.{name}").add_parser(sub)
+        importlib.import_module(f"hexview._commands.{name.replace('-', '_')}").add_parser(sub)
     return parser
 
 
