@@ -169,8 +169,9 @@ def test_diagnose_batch_flags_the_outlier_machine(client, tmp_path):
     offsets = [0.002, 0.0025, 0.0018, 0.0022, 0.02, 0.0021]
     paths = [_survey(tmp_path / f"acc_{k}.csv", f"SN{k:02d}", off, seed=k)
              for k, off in enumerate(offsets)]
-    res = run_diagnose_batch(paths, workdir=tmp_path / "w",
-                             execution=Execution(client=client, progress=False))
+    # through the scheduler address, as with --scheduler tcp://HOST:PORT
+    res = run_diagnose_batch(paths, workdir=tmp_path / "w", execution=Execution(
+        scheduler=client.scheduler.address, progress=False))
     assert sorted(res["machines"]) == [f"SN{k:02d}" for k in range(6)]
     for k, off in enumerate(offsets):
         rows = res["machines"][f"SN{k:02d}"]

@@ -170,7 +170,11 @@ def _distributed(evaluate: Evaluate, config: dict, todo: list[tuple[int, int, in
     client = ex.client
     if client is None:
         if ex.scheduler:
-            client = own = dist.Client(ex.scheduler)
+            try:
+                client = own = dist.Client(ex.scheduler, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                raise StudyError(f"cannot reach the Dask scheduler at {ex.scheduler}: {exc}") \
+                    from None
         else:
             n = ex.workers or os.cpu_count() or 1
             cluster = dist.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -240,9 +244,11 @@ def run_study(name: str, evaluate: Evaluate, config: dict, n_items: int, workdir
               else _distributed(evaluate, config, todo, ex) if todo else iter(()))
     done_items = n_items - sum(b - a for _, a, b in todo)
     if ex.progress and todo:
+        from rich.console import Console
         from rich.progress import Progress
 
-        with Progress(transient=False) as bar:
+        # on stderr: stdout stays clean for tables and JSON
+        with Progress(console=Console(stderr=True), transient=False) as bar:
             task = bar.add_task(f"{name} ({len(chunks)} tasks of ≤{size})", total=n_items,
                                 completed=done_items)
             for k, cols in stream:
