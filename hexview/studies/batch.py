@@ -7,17 +7,17 @@ A recording's machine is its ``serial`` metadata when present, else the name of 
 the recordings come from more than one folder, else its file stem.
 
 Lot statistics: for every effect parameter (``leg_offset.L3``, ``pivot_offset.dz_mm``, …) each
-machine's value is the mean over its recordings, 0 where the diagnosis found no such effect (no
-significant effect is the null hypothesis). A machine is an outlier when its value lies more than
-``k_sigma`` standard deviations from the mean of the *other* machines (leave-one-out, so the
-outlier does not inflate its own yardstick); when all the others agree exactly (their σ is 0)
-any different value is flagged with ``z = inf``.
+machine's value is the mean over its recordings (see :func:`_machine_values` for what counts as 0).
+A machine is an outlier when its value lies more than ``k_sigma`` standard deviations from the
+mean of the *other* machines: leave-one-out, so the outlier does not inflate its own yardstick
+(with a plain lot σ one outlier among n machines can never exceed (n − 1)/√n σ). When the other
+machines agree exactly (σ = 0: none of them shows the effect) the finding is listed as ``rare``.
 """
 
 from __future__ import annotations
 
 import json
-import math
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -88,38 +88,72 @@ def findings_by_machine(table: dict[str, np.ndarray]) -> dict[str, list[dict]]:
     return dict(sorted(out.items()))
 
 
-def lot_statistics(by_machine: dict[str, list[dict]], k_sigma: float = 3.0) -> dict:
-    """Per effect parameter: lot mean/σ over machines and the machines beyond ``k_sigma``."""
-    machines = list(by_machine)
-    values: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    n_rec = {m: len({r["recording"] for r in rows if "error" not in r})
-             for m, rows in by_machine.items()}
+_LOCAL_KEY = re.compile(r"^(L[1-6]|(base|platform)[1-6]_d[xyz])$")
+
+
+def _machine_values(by_machine: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
+    """key ``effect.param`` → {machine: value}: a machine's mean over its recordings.
+
+    Per-leg and per-joint parameters (``L3``, ``base2_dx``) count as 0 in a recording where
+    the diagnosis did not report them (no significant offset there); any other parameter
+    (``tau_s``, ``strain``, …) exists only where its effect was found, because an absent effect
+    has no value of it (a missing compliance is not a stiffness of 0).
+    """
+    recs = {m: sorted({r["recording"] for r in rows if "error" not in r})
+            for m, rows in by_machine.items()}
+    found: dict[str, dict[str, dict[str, float]]] = defaultdict(lambda: defaultdict(dict))
     for m, rows in by_machine.items():
         for r in rows:
             for k, v in r["params"].items():
-                values[f"{r['effect']}.{k}"][m].append(v)
-    params = {}
-    outliers = []
-    for key in sorted(values):
-        # per machine: mean over its recordings, a recording without the effect counting 0
-        v = np.array([sum(values[key].get(m, [])) / max(n_rec[m], 1) for m in machines])
-        entry = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else None,
-                 "machines_with_effect": sorted(m for m in machines if values[key].get(m))}
-        params[key] = entry
-        if len(v) < 3:
+                found[f"{r['effect']}.{k}"][m][r["recording"]] = v
+    out: dict[str, dict[str, float]] = {}
+    for key, per_m in found.items():
+        local = bool(_LOCAL_KEY.match(key.partition(".")[2]))
+        out[key] = {}
+        for m in by_machine:
+            if local and recs[m]:
+                out[key][m] = float(np.mean([per_m.get(m, {}).get(r, 0.0) for r in recs[m]]))
+            elif per_m.get(m):
+                out[key][m] = float(np.mean(list(per_m[m].values())))
+    return out
+
+
+def lot_statistics(by_machine: dict[str, list[dict]], k_sigma: float = 3.0,
+                   min_machines: int = 5) -> dict:
+    """Per effect parameter: the lot's mean/σ, the machines beyond ``k_sigma`` of the others.
+
+    Returns ``{"machines", "recordings", "k_sigma", "params": {key: {mean, std, n,
+    machines_with_effect}}, "outliers": [{machine, effect, param, value, lot_mean_others,
+    lot_std_others, z}], "rare": [{effect, param, machines: {m: value}}]}``. A parameter needs
+    values on at least ``min_machines`` machines for a σ; a finding the other machines do not
+    share at all (their values identical, σ = 0) is listed under ``rare`` instead.
+    """
+    machines = list(by_machine)
+    n_rec = sum(len({r["recording"] for r in rows if "error" not in r})
+                for rows in by_machine.values())
+    params, outliers, rare = {}, [], []
+    for key, vals in sorted(_machine_values(by_machine).items()):
+        effect, _, p = key.partition(".")
+        names = list(vals)
+        v = np.array([vals[m] for m in names])
+        with_effect = sorted(m for m in names if vals[m] != 0)
+        params[key] = {"mean": float(v.mean()) if len(v) else None,
+                       "std": float(v.std(ddof=1)) if len(v) > 1 else None,
+                       "n": len(v), "machines_with_effect": with_effect}
+        if len(v) < min_machines:
             continue
-        for j, m in enumerate(machines):
+        for j, m in enumerate(names):
             rest = np.delete(v, j)
             mu, sd = float(rest.mean()), float(rest.std(ddof=1))
-            if sd > 0:
-                z = (v[j] - mu) / sd
-            else:
-                z = math.inf if v[j] != mu else 0.0
+            if sd == 0:
+                if v[j] != mu:
+                    rare.append({"effect": effect, "param": p, "machine": m,
+                                 "value": float(v[j]), "others": mu})
+                continue
+            z = (v[j] - mu) / sd
             if abs(z) > k_sigma:
-                effect, _, p = key.partition(".")
                 outliers.append({"machine": m, "effect": effect, "param": p,
                                  "value": float(v[j]), "lot_mean_others": mu,
-                                 "lot_std_others": sd, "z": float(z) if math.isfinite(z)
-                                 else ("inf" if z > 0 else "-inf")})
-    return {"machines": len(machines), "recordings": sum(n_rec.values()), "k_sigma": k_sigma,
-            "params": params, "outliers": outliers}
+                                 "lot_std_others": sd, "z": float(z)})
+    return {"machines": len(machines), "recordings": n_rec, "k_sigma": k_sigma,
+            "min_machines": min_machines, "params": params, "outliers": outliers, "rare": rare}

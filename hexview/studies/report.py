@@ -128,6 +128,10 @@ def print_batch(result: dict) -> None:
     if not lot["outliers"]:
         con.print("  none")
     for o in lot["outliers"]:
-        z = o["z"] if isinstance(o["z"], str) else f"{o['z']:+.1f}"
         con.print(f"  {o['machine']}: {o['effect']} {o['param']} = {o['value']:.4g} "
-                  f"(others {o['lot_mean_others']:.4g} ± {o['lot_std_others']:.3g}, z = {z})")
+                  f"(others {o['lot_mean_others']:.4g} ± {o['lot_std_others']:.3g}, "
+                  f"z = {o['z']:+.1f})")
+    if lot["rare"]:
+        con.print("found on one machine only (the others all agree, no σ to compare with):")
+    for r in lot["rare"]:
+        con.print(f"  {r['machine']}: {r['effect']} {r['param']} = {r['value']:.4g}")
