@@ -6,8 +6,10 @@ For each study (tolerance samples, sweep designs) it times a serial in-process l
 LocalCluster of 1 and of 2 single-threaded worker processes (started before the clock starts),
 each writing its Parquet parts to a fresh folder, interleaved and repeated (best of N), and
 prints evaluations/s and the scaling efficiency ``rate(2 workers) / (2 · rate(1 worker))``.
-The machine's load average is printed with them: on a shared machine the other processes take
-their share of the cores.
+It also prints the CPU time per evaluation (this process for the serial loop, the sum over the
+worker processes for a cluster), which does not depend on the machine's load, and the load
+average: on a shared machine the other processes take their share of the cores, and the wall
+clock rates and their ratio show that share, not the engine.
 """
 
 from __future__ import annotations
@@ -26,11 +28,20 @@ from hexview.studies.tolerance import evaluate_tolerance, tolerance_config
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _timed(name, evaluate, cfg, n, ex) -> float:
+def _cpu(ex: Execution) -> float:
+    """CPU seconds used so far by the processes that evaluate (this one, or the workers)."""
+    if ex.client is None:
+        return time.process_time()
+    return sum(ex.client.run(time.process_time).values())
+
+
+def _timed(name, evaluate, cfg, n, ex) -> tuple[float, float]:
+    """(evaluations per wall second, CPU ms per evaluation)."""
     with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
+        c0, t0 = _cpu(ex), time.perf_counter()
         run_study(name, evaluate, cfg, n, d, ex)
-        return n / (time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        return n / wall, (_cpu(ex) - c0) / n * 1e3
 
 
 def main() -> None:
@@ -65,12 +76,16 @@ def main() -> None:
                     "1 worker": Execution(client=c1, chunk=chunk, progress=False),
                     "2 workers": Execution(client=c2, chunk=chunk, progress=False)}
             best = dict.fromkeys(runs, 0.0)
+            cpu = dict.fromkeys(runs, float("inf"))
             for _ in range(args.repeats):  # interleaved, so a load change hits all three
                 for label, ex in runs.items():
-                    best[label] = max(best[label], _timed(name, ev, cfg, n, ex))
+                    rate, ms = _timed(name, ev, cfg, n, ex)
+                    best[label], cpu[label] = max(best[label], rate), min(cpu[label], ms)
             print(f"{name:9s}: {n} evaluations, chunk {chunk} ({per * 1e3:.1f} ms each), best "
                   f"of {args.repeats}: " + " | ".join(f"{k} {v:6.1f}/s" for k, v in best.items())
                   + f" | scaling efficiency {best['2 workers'] / (2 * best['1 worker']):.2f}")
+            print("           CPU per evaluation: " + " | ".join(
+                f"{k} {v:5.1f} ms" for k, v in cpu.items()))
     print("load average after: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
 
 

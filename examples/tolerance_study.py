@@ -23,8 +23,6 @@ from hexview.studies import Execution, run_tolerance
 from hexview.studies.report import tolerance_histograms
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The paper's Table 2 at ±25 mm (one number per axis; README / docs/default-geometry.md).
-TABLE2 = {"x": 58.59, "y": 64.06, "z": 26.56, "rx": 10.31, "ry": 10.63, "rz": 32.50}
 
 
 def experiment() -> dict[tuple[str, str], tuple[float, float]]:
@@ -60,7 +58,7 @@ def main() -> None:
 
     coarse = hv.axis_limits(geom, **PAPER_SETTINGS)
     exp = experiment()
-    print("| limit | Table 2 | fit, fine search | experiment | experiment − fine fit | "
+    print("| limit | fit, paper's search | fit, fine search | experiment | experiment − fine fit | "
           "CMM 10 µm: p5 … p95 (shift from nominal) | + strokes 0.05 mm: p5 … p95 | "
           "largest CMM shift in N samples |")
     print("|---|---|---|---|---|---|---|---|")
@@ -101,13 +99,13 @@ def _comparison_figure(rows, path: Path, n: int) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axs = plt.subplots(1, 2, figsize=(12, 4.2), constrained_layout=True)
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.8), layout="constrained")
     for ax, units in zip(axs, (("x", "y", "z"), ("rx", "ry", "rz")), strict=True):
         sel = [r for r in rows if r[0] in units]
         ypos = np.arange(len(sel))
         for k, (_, _, fine, lo, hi, band, _) in enumerate(sel):
-            ax.plot([lo - fine, hi - fine], [k, k], color="#e45756", lw=6, solid_capstyle="butt",
-                    label="experiment − model" if k == 0 else None)
+            ax.plot([lo - fine, hi - fine], [k + 0.25, k + 0.25], color="#e45756", lw=3,
+                    marker="o", ms=6, label="experiment − model (range)" if k == 0 else None)
             ax.plot(band["cmm+stroke"], [k, k], color="#72b7b2", lw=10, solid_capstyle="butt",
                     label="+ strokes 0.05 mm (p5…p95)" if k == 0 else None)
             ax.plot(band["cmm"], [k, k], color="#4c78a8", lw=10, solid_capstyle="butt",
@@ -116,7 +114,10 @@ def _comparison_figure(rows, path: Path, n: int) -> None:
         ax.set_yticks(ypos, [f"{r[0]}{r[1]}" for r in sel])
         ax.set_xlabel("outward shift of the limit from the model, " +
                       ("mm" if units[0] == "x" else "deg"))
-        ax.legend(fontsize=8, loc="lower right")
+        ax.set_ylim(-0.6, len(sel) - 0.2)
+        ax.grid(axis="x", alpha=0.3)
+    handles, labels = axs[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=9)
     fig.suptitle(f"8HEX280 fit at ±25 mm: measured limits vs the spread from {n} perturbed "
                  "machines")
     fig.savefig(path, dpi=90)

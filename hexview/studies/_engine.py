@@ -104,13 +104,14 @@ def config_hash(config: dict) -> str:
 
 
 def _chunk_size(evaluate: Evaluate, config: dict, n_items: int, target_s: float) -> int:
-    """Items per task for about ``target_s`` s each: time a few evaluations here (after one to
-    warm up compiled kernels and caches)."""
+    """Items per task for about ``target_s`` s of CPU each: time a few evaluations here (after
+    one to warm up compiled kernels and caches)."""
     evaluate(config, 0, 1)
     k = min(n_items, 3)
-    t0 = time.perf_counter()
+    # CPU time, not wall time: on a loaded machine the wall clock would shrink the tasks
+    t0 = time.process_time()
     evaluate(config, 0, k)
-    per_item = max((time.perf_counter() - t0) / k, 1e-6)
+    per_item = max((time.process_time() - t0) / k, 1e-6)
     return int(np.clip(round(target_s / per_item), 1, 100_000))
 
 
