@@ -66,10 +66,10 @@ def main() -> None:
         for name, ev, cfg, n in (("tolerance", evaluate_tolerance, tol, args.samples),
                                  ("sweep", evaluate_sweep, sweep, args.designs)):
             ev(cfg, 0, 3)  # compile / load the kernel cache here too
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             ev(cfg, 0, 20)
-            per = (time.perf_counter() - t0) / 20
-            chunk = max(1, round(1.0 / per))  # tasks of ~1 s, as the engine picks them
+            per = (time.process_time() - t0) / 20
+            chunk = max(1, round(1.0 / per))  # tasks of ~1 s of CPU, as the engine picks them
             for c in (c1, c2):  # warm the workers (imports, kernel cache) outside the clock
                 c.run(ev, cfg, 0, 2)
             runs = {"serial": Execution(scheduler="serial", chunk=chunk, progress=False),
@@ -81,7 +81,7 @@ def main() -> None:
                 for label, ex in runs.items():
                     rate, ms = _timed(name, ev, cfg, n, ex)
                     best[label], cpu[label] = max(best[label], rate), min(cpu[label], ms)
-            print(f"{name:9s}: {n} evaluations, chunk {chunk} ({per * 1e3:.1f} ms each), best "
+            print(f"{name:9s}: {n} evaluations, chunk {chunk} ({per * 1e3:.1f} ms CPU each), best "
                   f"of {args.repeats}: " + " | ".join(f"{k} {v:6.1f}/s" for k, v in best.items())
                   + f" | scaling efficiency {best['2 workers'] / (2 * best['1 worker']):.2f}")
             print("           CPU per evaluation: " + " | ".join(

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import hexview as hv
-from hexview.limits import PAPER_SETTINGS
+from hexview.limits import PAPER_SETTINGS, format_like_paper
 from hexview.studies import Execution, run_tolerance
 from hexview.studies.report import tolerance_histograms
 
@@ -77,7 +77,7 @@ def main() -> None:
             biggest = float(v[np.argmax(np.abs(v))])
             unit = "mm" if a in ("x", "y", "z") else "°"
             rows.append((a, sign, fine, lo, hi, band, biggest))
-            print(f"| {a}{sign} | {t2:.2f} | {fine:.3f} | {lo:g}–{hi:g} | "
+            print(f"| {a}{sign} | {format_like_paper(t2)} | {fine:.3f} | {lo:g}–{hi:g} | "
                   f"{lo - fine:+.3f} … {hi - fine:+.3f} {unit} | "
                   f"{band['cmm'][0]:+.3f} … {band['cmm'][1]:+.3f} | "
                   f"{band['cmm+stroke'][0]:+.3f} … {band['cmm+stroke'][1]:+.3f} | "

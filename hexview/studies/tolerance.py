@@ -185,7 +185,8 @@ def sensitivities(table: dict[str, np.ndarray], config: dict, top: int = 3) -> d
     than twice as many samples as inputs, each input's marginal slope is used instead (the
     inputs are independent, so it estimates the same coefficient, only noisier). For the
     ``top`` inputs by |coefficient|: ``per_sigma`` (the result's change per 1σ of that input)
-    and ``variance_share`` (coefficient² / the result's sample variance). ``r2`` is the fit's.
+    and ``variance_share`` (coefficient² / (Σ coefficients² + the residual variance), the
+    input's share of the modelled variance). ``r2`` is the joint fit's.
     """
     sig = np.array([config["joints_sigma_um"]] * 36 + [config["stroke_sigma_mm"]] * 12)
     used = sig > 0
@@ -204,17 +205,21 @@ def sensitivities(table: dict[str, np.ndarray], config: dict, top: int = 3) -> d
             a = np.column_stack([np.ones(len(ys)), xs])
             coef, *_ = np.linalg.lstsq(a, ys, rcond=None)
             b, method = coef[1:], "joint least squares"
-            r2 = float(1 - np.var(ys - a @ coef) / var)
+            resid = float(np.var(ys - a @ coef))
+            r2 = 1 - resid / var
         else:  # independent inputs: each marginal slope estimates its coefficient
             xc = xs - xs.mean(axis=0)
             b = xc.T @ (ys - ys.mean()) / np.maximum((xc ** 2).sum(axis=0), 1e-300)
-            method, r2 = "marginal slopes", None
+            method, r2, resid = "marginal slopes", None, max(var - float(np.sum(b**2)), 0.0)
+        # the model's variance (Σ b² + residual) as the whole, so that the shares add up to
+        # at most 1 even where the limit is a kinked function (another leg takes over)
+        total = float(np.sum(b ** 2)) + resid
         order = np.argsort(-np.abs(b))[:top]
         out[r] = {
             "r2": r2,
             "method": method,
             "top": [{"input": names[k], "per_sigma": float(b[k]),
-                     "variance_share": float(b[k] ** 2 / var)} for k in order],
+                     "variance_share": float(b[k] ** 2 / total)} for k in order],
         }
     return out
 
