@@ -1,6 +1,6 @@
 """Throughput of the studies on dask.distributed: evaluations/s with 1 and 2 workers.
 
-Run: ``.venv/bin/python benchmarks/bench_scale.py [--samples 600] [--designs 400] [--repeats 3]``.
+Run: ``.venv/bin/python benchmarks/bench_scale.py [--samples 1200] [--designs 800] [--repeats 3]``.
 
 For each study (tolerance samples, sweep designs) it times a serial in-process loop and a
 LocalCluster of 1 and of 2 single-threaded worker processes (started before the clock starts),
@@ -48,8 +48,8 @@ def main() -> None:
     from dask.distributed import Client, LocalCluster
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--samples", type=int, default=600, help="tolerance samples per run")
-    ap.add_argument("--designs", type=int, default=400, help="random designs per run")
+    ap.add_argument("--samples", type=int, default=1200, help="tolerance samples per run")
+    ap.add_argument("--designs", type=int, default=800, help="random designs per run")
     ap.add_argument("--repeats", type=int, default=3, help="best of this many runs")
     args = ap.parse_args()
     geom = hv.default_geometry()
