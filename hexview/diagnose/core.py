@@ -157,7 +157,7 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
             dirs, vel = None, None
         parts.append(("ext", analyse_external(geom, rec.t, ext, rec.meas_legs, payload,
                                               rec.payload_com_mm, directions=dirs,
-                                              leg_velocity=vel, **kw)))
+                                              leg_velocity=vel, cmd_pose=cmd_pose, **kw)))
         if series:
             notes.append(f"external pose on {ext_rows} of {len(rec)} rows: static effects "
                          "are diagnosed through it, servo effects through the encoders.")

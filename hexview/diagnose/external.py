@@ -179,7 +179,8 @@ def _scan_cyclic(r: np.ndarray, meas: np.ndarray, home: np.ndarray, n_periods: i
 def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.ndarray,
                      payload_kg: np.ndarray, com_mm: np.ndarray, *, margin: float = 10.0,
                      folds: int = 5, max_groups: int = 14, directions: np.ndarray | None = None,
-                     leg_velocity: np.ndarray | None = None, signature: bool = True) -> dict:
+                     leg_velocity: np.ndarray | None = None, cmd_pose: np.ndarray | None = None,
+                     signature: bool = True) -> dict:
     """Diagnose the external-pose channel. Returns the pieces of a :class:`Diagnosis`.
 
     Parameters
@@ -191,6 +192,9 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         default computed from the rows' own encoder readings in time order.
     leg_velocity : (n, 6) mm/s, optional
         Commanded leg velocities at the rows (tracking recordings), a signature covariate.
+    cmd_pose : (n, 6) mm/deg, optional
+        Commanded poses: the pose covariates of the signature search (the measured pose would
+        carry its own noise into the covariate).
     """
     ok = np.isfinite(ext).all(axis=1) & np.isfinite(meas).all(axis=1)
     payload_all = np.broadcast_to(np.asarray(payload_kg, float), ok.shape)
@@ -202,6 +206,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     t, ext, meas = np.asarray(t, float)[ok], ext[ok], meas[ok]
     payload = payload_all[ok]
     vel = None if leg_velocity is None else np.asarray(leg_velocity, float)[ok]
+    pose_cov = ext if cmd_pose is None else np.asarray(cmd_pose, float)[ok]
     com = np.asarray(com_mm, float).reshape(3)
     n = len(t)
     if n < 8:
@@ -243,14 +248,21 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     m = len(sub)
     dof = max(2.0, m - p_sat / 6.0)
     a_sat_raw = np.concatenate([gs[k][3] for k in sat], axis=2)  # (m, 6, p)
+    kurt = 3.0
     for _ in range(3):
         chol = np.linalg.cholesky(cov_pose)
         linv = np.linalg.inv(chol)
         a = np.einsum("ij,njk->nik", linv, a_sat_raw).reshape(m * 6, -1)
         b = np.einsum("ij,nj->ni", linv, e0s).ravel()
         coef = np.linalg.lstsq(a, b, rcond=1e-10)[0]
-        res = np.einsum("ij,nj->ni", chol, (b - a @ coef).reshape(m, 6))
-        cov_pose = res.T @ res / dof * (1.0 + np.sqrt(2.0 / dof)) + np.eye(6) * 1e-24
+        rw = (b - a @ coef).reshape(m, 6)
+        res = np.einsum("ij,nj->ni", chol, rw)
+        # raised by one standard error of the variance estimate, whose size depends on the
+        # noise's kurtosis (3 for Gaussian noise; heavy-tailed metrology makes it larger)
+        zs = rw / np.maximum(rw.std(axis=0), 1e-300)
+        kurt = max(3.0, float(np.mean(zs ** 4)))
+        cov_pose = (res.T @ res / dof * (1.0 + np.sqrt((kurt - 1.0) / dof))
+                    + np.eye(6) * 1e-24)
     chol = np.linalg.cholesky(cov_pose)
     linv = np.linalg.inv(chol)
     sig = np.sqrt(np.diag(cov_pose))
@@ -259,9 +271,12 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     # rows whose saturated residual is an outlier of the metrology (heavy-tailed noise: a
     # reflection, a lost fringe) are down-weighted, w = min(1, c/d) with d the row's
     # Mahalanobis distance and c the 99 % point of a 6-D Gaussian, so they cannot carry a fit
-    coef_w = np.linalg.lstsq(
-        np.einsum("ij,njk->nik", linv, a_sat_raw).reshape(m * 6, -1),
-        np.einsum("ij,nj->ni", linv, e0s).ravel(), rcond=1e-10)[0]
+    a_w = np.einsum("ij,njk->nik", linv, a_sat_raw).reshape(m * 6, -1)
+    coef_w = np.linalg.lstsq(a_w, np.einsum("ij,nj->ni", linv, e0s).ravel(), rcond=1e-10)[0]
+    # the distance is studentised by each row's leverage (its 6×6 block of the hat matrix):
+    # with dozens of parameters on a few dozen poses an outlier row would otherwise pull the
+    # saturated fit toward itself and hide (full-data Gram ≈ n/m × the subsample's)
+    g_inv = np.linalg.pinv(a_w.T @ a_w, rcond=1e-12) * (m / n)
     fold_of = np.minimum((np.arange(n) * folds) // n, folds - 1)
     gram = FoldGram(n_cols, folds)
     z0 = np.empty((n, 6))
@@ -272,7 +287,13 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         a = np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in labels], axis=2)
         zb = np.einsum("ij,nj->ni", linv, e0)
         a_s = np.concatenate([np.einsum("ij,njk->nik", linv, g[k][3]) for k in sat], axis=2)
-        dist = np.linalg.norm(zb - a_s @ coef_w, axis=1)
+        res_b = zb - a_s @ coef_w
+        hat = np.einsum("nik,kl,njl->nij", a_s, g_inv, a_s)
+        d6 = np.arange(6)
+        hat[:, d6, d6] = np.minimum(hat[:, d6, d6], 0.99)
+        keep = np.eye(6) - hat
+        dist = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", res_b, np.linalg.pinv(keep),
+                                            res_b), 0.0))
         weight[sl] = np.minimum(1.0, HUBER_C / np.maximum(dist, 1e-12))
         sw = np.sqrt(weight[sl])
         a = a * sw[:, None, None]
@@ -356,13 +377,16 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     changed = True
     while changed and sel:
         changed = False
-        held_all = float(gram.heldout_rss(cols_of(sel)).sum())
+        held_f = gram.heldout_rss(cols_of(sel))
+        held_all = float(held_f.sum())
         excess_left = held_all - n_obs
         worst = None
         for k in sel:
             rest = [x for x in sel if x != k]
             d_in = bic(rest) - bic(sel)
-            g_h = float(gram.heldout_rss(cols_of(rest)).sum()) - held_all
+            # median over the folds × their number, as in the encoder channel: a term carried
+            # by a few rows (heavy-tailed metrology) does not generalise to most folds
+            g_h = float(np.median(gram.heldout_rss(cols_of(rest)) - held_f) * folds)
             sig_h, share = material(g_h, excess_left, infl, margin)
             why = None
             gain_per_obs = (rss(rest) - rss(sel)) / n_obs
@@ -418,7 +442,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         def to_resid(x: np.ndarray) -> np.ndarray:
             return np.einsum("ij,nj->ni", linv, np.einsum("nij,nj->ni", jinv_all, x)) * sw_all
 
-        cands = _ext_candidates(t, ext, meas, geom.home_lengths, payload, vel)
+        cands = _ext_candidates(t, pose_cov, meas, geom.home_lengths, payload, vel)
         unmodelled, z_left = search(z_after, cands, to_resid, margin=margin, folds=folds,
                                     noise_inflation=infl)
         if unmodelled:
@@ -544,8 +568,10 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     noise = {"sigma_pose": dict(zip(AXES, sig.tolist(), strict=True)),
              "correlation_pose": (cov_pose / np.outer(sig, sig)).round(3).tolist(),
              "units": "mm for x, y, z; deg for rx, ry, rz", "inflation": infl,
+             "kurtosis": kurt,
              "method": f"residual covariance of the saturated linear model ({p_sat} parameters,"
-                       f" {len(sub)} of {n} rows), raised by one standard error"}
+                       f" {len(sub)} of {n} rows), raised by one standard error (kurtosis "
+                       f"{kurt:.2g})"}
     unident = []
     if not np.any(payload > 0):
         unident.append({"name": "compliance", "reason": "payload_kg is 0 or missing, so the "
@@ -648,7 +674,7 @@ def _ext_candidates(t, ext, meas, home, payload, vel) -> list[Candidate]:
                                  "encoder did not: lost counts or a slipping coupling",
                                  {"t_s": float(ts)}, scan=24))
         for a, ax in enumerate(AXES):
-            if np.ptp(ext[:, a]) > 0:
+            if np.ptp(ext[:, a]) > 1e-3:  # a pose axis that moves (≥ 1 µm or 1 mdeg)
                 out.append(Candidate(f"pose:{ax}", [leg], ext[:, a] - ext[:, a].mean(),
                                      "mm/unit", f"leg {leg}'s error grows with the pose's {ax}: "
                                      "a joint or a leg that bends with the pose (not a rigid "
