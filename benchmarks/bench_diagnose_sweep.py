@@ -51,7 +51,7 @@ def main() -> None:
           f"{'med err':>8s} {'HO gain':>8s}  found")
     for key, row in table.items():
         n = row["n"]
-        null = key.endswith(":null")
+        null = key.endswith(":null") or key.startswith("nulls:")
         det = "-" if null else f"{row['detected'] / n:.2f}"
         fa = f"{row['false_alarms'] / n:.2f}" if null else "-"
         print(f"{key:34s} {n:3d} {det:>5} {row['ambiguous']:4d} {fa:>4} "
