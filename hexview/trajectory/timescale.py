@@ -123,21 +123,6 @@ class ScaledPlan:
                 "segments": [s.to_json() for s in self.segments]}
 
 
-def _segment_peaks(traj: Trajectory, rep: ValidationReport) -> tuple[np.ndarray, ...]:
-    """Per segment: peak |L̇|, |L̈|, |L⃛| over its samples (both end samples included)."""
-    ldot = np.abs(rep.leg_velocities).max(axis=1)
-    lddot_signed = rep.leg_accelerations
-    jerk = np.abs(np.gradient(lddot_signed, traj.t, axis=0)).max(axis=1)
-    lddot = np.abs(lddot_signed).max(axis=1)
-    idx = np.asarray(traj.waypoint_indices)
-    out = []
-    for a in (ldot, lddot, jerk):
-        peaks = np.array([a[idx[k]:idx[k + 1] + 1].max() if idx[k + 1] > idx[k] else 0.0
-                          for k in range(len(idx) - 1)])
-        out.append(peaks)
-    return tuple(out)
-
-
 def _chain_peaks(geometry: Geometry, chain, vlim: ValidationLimits,
                  chunk: int = 200_000) -> tuple[np.ndarray, ...]:
     """Per segment of a :class:`PlannedChain`: peak |L̇|, |L̈|, |L⃛|, sampled segment by
@@ -255,37 +240,13 @@ def plan_within_leg_limits(
     -------
     ScaledPlan
     """
-    if not (np.isfinite(leg_jerk) and leg_jerk > 0):
-        raise ValueError(f"leg_jerk must be a positive number, got {leg_jerk!r}")
-    w = _waypoint_array(waypoints)
     vlim = leg_limits or ValidationLimits()
-    v_max = float(np.min(vlim.leg_velocity))
-    a_max = float(np.min(vlim.leg_acceleration))
-    n_seg = max(w.shape[0] - 1, 0)
-    scales = np.ones(n_seg)
-    opts = dict(rate_hz=rate_hz, pass_through=pass_through, pass_fraction=pass_fraction,
-                dwell_s=dwell_s, source=source)
-    base = plan(w, limits, **opts)
-    base_dur = np.diff(base.waypoint_times)
-    traj, binding = base, [""] * n_seg
-    passes = 0
-    for passes in range(1, max_passes + 1):  # noqa: B007 - reported
-        rep = validate(geometry, traj, vlim)
-        pv, pa, pj = _segment_peaks(traj, rep)
-        ratios = np.stack([pv / v_max, np.sqrt(pa / a_max), np.cbrt(pj / leg_jerk)])
-        need = ratios.max(axis=0)
-        over = need > 1.0
-        if passes == 1:
-            names = ("leg_velocity", "leg_acceleration", "leg_jerk")
-            binding = [names[int(i)] if o else "" for i, o in zip(ratios.argmax(0), over,
-                                                                 strict=True)]
-        if not over.any() or n_seg == 0:
-            break
-        scales = np.where(over, scales / need * _HEADROOM, scales)
-        traj = plan(w, limits, segment_scales=scales, **opts)
-    dur = np.diff(traj.waypoint_times)
-    segs = tuple(SegmentScaling(k + 1, float(scales[k]), float(dur[k]), float(base_dur[k]),
-                                float(pv[k]), float(pa[k]), float(pj[k]),
-                                binding[k] if scales[k] < 1 else "")
-                 for k in range(n_seg))
+    scales, segs, passes = scale_segments(geometry, waypoints, limits, vlim, leg_jerk,
+                                          rate_hz=rate_hz, pass_through=pass_through,
+                                          pass_fraction=pass_fraction, dwell_s=dwell_s,
+                                          max_passes=max_passes)
+    traj = plan(waypoints, limits, rate_hz=rate_hz, pass_through=pass_through,
+                pass_fraction=pass_fraction, dwell_s=dwell_s, segment_scales=scales,
+                source=source)
+    rep = validate(geometry, traj, vlim)
     return ScaledPlan(traj, rep, segs, float(leg_jerk), passes)
