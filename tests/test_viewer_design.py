@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import tomllib
 
 import numpy as np
@@ -23,6 +24,16 @@ def app():
 
 def panel(app):
     return app.panels["DesignPanel"]
+
+
+def _eventually(cond, timeout_s: float = 60.0) -> bool:
+    """Poll ``cond`` until true or the timeout (a wait, not a timed assertion)."""
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout_s:
+            return False
+        time.sleep(0.05)
+    return True
 
 
 def test_loaded_geometry_shows_its_fit_and_the_sliders_hold_it(app):
@@ -72,7 +83,9 @@ def test_edit_infeasible_undo_redo_and_save(app, tmp_path):
     app.wait_idle(60)
     assert app.geometry.base_joints[0, 2] == pytest.approx(2.0)
     assert d.history.current.params is None and d.fit.max_mm > 1.0
-    assert tuple(d.joints[0].value)[2] == pytest.approx(2.0)
+    # the joint table follows in the coalescing metrics worker, after the apply: wait for it
+    assert _eventually(lambda: tuple(d.joints[0].value)[2] == pytest.approx(2.0)), \
+        d.joints[0].value
 
     path = d.save(tmp_path / "edited.toml")
     text = path.read_text()
