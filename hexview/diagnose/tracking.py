@@ -473,8 +473,12 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     # -- blocked cross-validation and the held-out materiality rule ----------------------
     edges = np.linspace(0, len(t), folds + 1).astype(int)
     dropped: dict[str, str] = {}
-    if terms and excess_z(z0, infl0) < CHANNEL_GATE:
-        dropped = {k: f"the channel's excess ({excess_z(z0, infl0):.2g} σ) is below "
+    # the gate looks at the samples in motion: at rest the dead-band σ is deliberately
+    # conservative, which would pull the excess of the whole channel below zero
+    moving = ~(sig_t > sig[None, :])
+    gate_ex = excess_z(z0[moving], infl0) if moving.any() else excess_z(z0, infl0)
+    if terms and gate_ex < CHANNEL_GATE:
+        dropped = {k: f"the channel's excess in motion ({gate_ex:.2g} σ) is below "
                       f"{CHANNEL_GATE:g} σ" for k in terms}
         terms, model, delta = [], TrackingModel(), {}
     for _ in range(len(terms) + 1):
