@@ -227,7 +227,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         jinv = np.linalg.inv(jacobian(geom, ext[sl]))
         pose = {k: np.einsum("nij,njk->nik", jinv, v[3]) for k, v in g.items()}
         e0 = np.einsum("nij,nj->ni", jinv, r[sl])
-        return {k: (v[0], v[1], v[2], pose[k]) for k, v in g.items()}, e0
+        # (name, description, keys, pose-space columns, leg-space columns)
+        return {k: (v[0], v[1], v[2], pose[k], v[3]) for k, v in g.items()}, e0
 
     g_first, _ = columns(slice(0, min(n, 8)))
     labels, too_few = _budget(list(g_first), {k: g_first[k][3].shape[2] for k in g_first}, n)
@@ -419,12 +420,9 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         sl = slice(s0, min(n, s0 + CHUNK))
         if not sel:
             break
-        g = _leg_columns(geom, ext[sl], meas[sl], t[sl], payload[sl], com, taus,
-                         None if dirs_used is None else dirs_used[sl], cyclic, hyst_legs,
-                         loaded)
-        leg_a = np.concatenate([g[k][3] for k in sel], axis=2)
-        after[sl] = r[sl] - leg_a @ coef
         gp, _ = columns(sl)
+        leg_a = np.concatenate([gp[k][4] for k in sel], axis=2)
+        after[sl] = r[sl] - leg_a @ coef
         wa = np.concatenate([np.einsum("ij,njk->nik", linv, gp[k][3]) for k in sel], axis=2)
         z_after[sl] = z0[sl] - (wa @ coef) * np.sqrt(weight[sl])[:, None]
         for f in np.unique(fold_of[sl]):

@@ -196,20 +196,13 @@ _UNITS = {"velocity": "s", "velocity_sign": "mm", "acceleration": "s^2", "positi
           "time": "mm/s", "step": "mm", "travel_periodic": "mm"}
 
 
-def _unit_scale(x: np.ndarray) -> float:
-    s = float(np.sqrt(np.mean(x * x)))
-    return s if s > 0 else 1.0
-
-
 def tracking_candidates(t: np.ndarray, u: np.ndarray, dt: float,
                         legs: list[int] | None = None, step_grid: int = 12,
                         period_grid: int = 12) -> list[Candidate]:
     """Covariates for the encoder channel (residual ``meas − model``). ``u`` is the
     baseline leg motion (n, 6), mm; ``legs`` limits the legs searched (1-based)."""
-    n = u.shape[0]
     v = np.gradient(u, dt, axis=0)
     a = np.gradient(v, dt, axis=0)
-    del n
     out: list[Candidate] = []
     tn = (t - t[0]) / max(t[-1] - t[0], 1e-12)
     idx = range(6) if legs is None else [i - 1 for i in legs]
