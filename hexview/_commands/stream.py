@@ -72,7 +72,12 @@ def run(args: argparse.Namespace) -> int:
     from hexview._commands.common import UserError
     from hexview.controllers import ControllerFault, SafetyLimits, approach, connect_url
     from hexview.recording import RecordingError
-    from hexview.trajectory import ValidationLimits, load_trajectory_csv
+    from hexview.trajectory import (
+        CertifiedFile,
+        TrajectoryFileChangedError,
+        ValidationLimits,
+        load_trajectory_csv,
+    )
 
     geom = geometry_from_args(args)
     if args.max_leg_speed is not None and not args.max_leg_speed > 0:
@@ -87,14 +92,20 @@ def run(args: argparse.Namespace) -> int:
     mode = args.mode or ("wave" if scheme == "pi" and not args.rate else "mov")
     if scheme != "pi" and (mode == "wave" or args.frame):
         raise UserError("--mode wave and --frame need a pi:// controller")
-    try:
-        traj = load_trajectory_csv(args.trajectory)
-    except (RecordingError, OSError) as exc:
-        raise UserError(str(exc)) from None
     frame = _frame_from_args(args)
     vlim = ValidationLimits(leg_velocity=args.leg_velocity or args.max_leg_speed)
-    vt = None
-    if frame is None or not isinstance(frame, str):
+    vt = traj = None
+    # bounded memory: certify the file chunk by chunk and stream it lazily; a PI wave (its
+    # tables hold the whole trajectory anyway) and a user frame (poses converted before the
+    # validation) take the in-memory path
+    try:
+        if mode != "wave" and frame is None:
+            vt = _certify_file(geom, args.trajectory, vlim)
+        else:
+            traj = load_trajectory_csv(args.trajectory)
+    except (RecordingError, OSError) as exc:
+        raise UserError(str(exc)) from None
+    if traj is not None and not isinstance(frame, str):
         vt = _certify_zero(geom, traj, frame, vlim, args.trajectory)
     limits = SafetyLimits(max_leg_speed=args.max_leg_speed)
     options: dict = {"limits": limits}
@@ -122,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
         if vt is None:  # a named frame: its values came from the controller (KLT?)
             vt = _certify_zero(geom, traj, ctl.frame, vlim, args.trajectory)
         fb = ctl.read_feedback()
-        start = np.asarray(vt.trajectory.poses[0])
+        start = np.asarray(vt.first_pose if isinstance(vt, CertifiedFile)
+                           else vt.trajectory.poses[0])
         here = fb.meas_pose if fb.meas_pose is not None else start
         gap = float(np.abs(np.asarray(here) - start).max())
         if gap > 1e-3:
@@ -150,9 +162,9 @@ def run(args: argparse.Namespace) -> int:
                                      watchdog_timeout=args.watchdog or 0.5,
                                      record_rate=args.record_rate)
         else:
-            from hexview.trajectory.triggers import trigger_times
+            from hexview.trajectory.triggers import has_trigger_marks
 
-            if not is_sim and trigger_times(args.trajectory).size:
+            if not is_sim and has_trigger_marks(args.trajectory):
                 say("hexview stream: the trajectory's trigger marks need --mode wave; "
                     "they are ignored", file=sys.stderr)
             result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta,
@@ -161,6 +173,8 @@ def run(args: argparse.Namespace) -> int:
     except ControllerFault as exc:
         say(f"hexview stream: {exc}", file=sys.stderr)
         return 1
+    except TrajectoryFileChangedError as exc:  # between certification and the stream
+        raise UserError(f"not streamed: {exc}") from None
     except ValueError as exc:  # WaveTooLongError, bad trigger times, infeasible in the frame
         raise UserError(f"{args.trajectory}: {exc}") from None
     except KeyboardInterrupt:  # outside the loop (approach / connect): still an e-stop
@@ -197,9 +211,27 @@ def _frame_from_args(args: argparse.Namespace):  # noqa: ANN202 - UserFrame | st
     return args.frame
 
 
+def _refuse_infeasible(vt, path, where: str = "") -> None:  # noqa: ANN001
+    from hexview._commands.common import UserError
+
+    if not vt.feasible:
+        raise UserError(f"{path}: not streamed, validation failed{where}: "
+                        f"{vt.report.summary()}")
+
+
+def _certify_file(geom, path, vlim):  # noqa: ANN001, ANN202 - CertifiedFile
+    """Validate the trajectory file chunk by chunk (bounded memory), bound to its identity."""
+    from hexview._commands.progress import progress
+    from hexview.trajectory import certify_file
+
+    with progress("validating") as update:
+        cert = certify_file(geom, path, vlim, progress=update)
+    _refuse_infeasible(cert, path)
+    return cert
+
+
 def _certify_zero(geom, traj, frame, vlim, path):  # noqa: ANN001, ANN202
     """Validate the trajectory in the ZERO frame (converted from ``frame`` when given)."""
-    from hexview._commands.common import UserError
     from hexview.controllers.pi_frames import pose_from_frame_pose
     from hexview.trajectory import certify, trajectory_from_samples
 
@@ -207,8 +239,6 @@ def _certify_zero(geom, traj, frame, vlim, path):  # noqa: ANN001, ANN202
         traj = trajectory_from_samples(traj.t, pose_from_frame_pose(frame, traj.poses),
                                        rate_hz=traj.rate_hz, source=str(path))
     vt = certify(geom, traj, vlim)
-    if not vt.feasible:
-        where = f" (in the ZERO frame, from frame {frame.name})" if frame is not None else ""
-        raise UserError(f"{path}: not streamed, validation failed{where}: "
-                        f"{vt.report.summary()}")
+    _refuse_infeasible(vt, path, f" (in the ZERO frame, from frame {frame.name})"
+                       if frame is not None else "")
     return vt

@@ -62,6 +62,9 @@ class FaultKind(enum.Enum):
     CONNECTION_LOST = "connection_lost"
     CONTROLLER_ERROR = "controller_error"  #: the controller reported an error (GCS ERR? etc.)
     ESTOP = "estop"  #: emergency stop from the API, the CLI (Ctrl-C) or the viewer
+    #: the setpoint source failed mid-stream (a trajectory file changed after certification
+    #: or became unreadable)
+    SOURCE_ERROR = "source_error"
 
 
 @dataclass(frozen=True)

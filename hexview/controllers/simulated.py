@@ -68,7 +68,7 @@ class SimulatedController(ControllerAdapter):
         self._t_offset: float | None = None
         self._started = False
         self._fail_next = False
-        self.ticks_per_setpoint: list[int] = []
+        self.ticks_per_setpoint = _RunLengths()
 
     def describe(self) -> str:
         return f"sim:// ServoSim {self.sim.params.rate_hz:g} Hz"
@@ -156,3 +156,41 @@ class SimulatedController(ControllerAdapter):
         self._cmd = self._meas.copy()
         self._advance(home, n)
         self._advance(home, int(self.settle_s * self.sim.params.rate_hz))
+
+
+class _RunLengths:
+    """An append-only sequence of ints stored as runs of equal values: the servo ticks per
+    setpoint are constant at a steady rate, so an hour-long stream keeps a few runs, not a
+    list of millions. Reads like a list (``len``, iteration, indexing and slicing)."""
+
+    def __init__(self) -> None:
+        self._runs: list[list[int]] = []  # [value, count]
+        self._n = 0
+
+    def append(self, value: int) -> None:
+        if self._runs and self._runs[-1][0] == value:
+            self._runs[-1][1] += 1
+        else:
+            self._runs.append([int(value), 1])
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self):  # noqa: ANN204 - Iterator[int]
+        for value, count in self._runs:
+            for _ in range(count):
+                yield value
+
+    def __getitem__(self, k):  # noqa: ANN001, ANN204 - int | slice -> int | list[int]
+        if isinstance(k, slice):
+            return list(self)[k]
+        if k < 0:
+            k += self._n
+        if not 0 <= k < self._n:
+            raise IndexError("ticks_per_setpoint index out of range")
+        for value, count in self._runs:
+            if k < count:
+                return value
+            k -= count
+        raise AssertionError("unreachable")  # pragma: no cover

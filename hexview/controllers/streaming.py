@@ -140,10 +140,12 @@ class _BackgroundWriter:
     """Feeds a :class:`RecordingWriter` from a queue in its own thread, so that a block's
     fsync never delays a setpoint. ``close()`` drains the queue and closes the file."""
 
-    def __init__(self, writer: RecordingWriter) -> None:
+    def __init__(self, writer: RecordingWriter, max_rows: int = 65_536) -> None:
         self.writer = writer
         self.error: BaseException | None = None
-        self._q: queue.Queue = queue.Queue()
+        # bounded, so a stream faster than the disk (the simulator) waits instead of
+        # piling rows up in memory for the whole stream
+        self._q: queue.Queue = queue.Queue(maxsize=max_rows)
         self._thread = threading.Thread(target=self._run, name="hexview-recorder", daemon=True)
         self._thread.start()
 
@@ -297,7 +299,8 @@ class Streamer:
                 **self.metadata,
             }
             writer = _BackgroundWriter(
-                RecordingWriter(self.out, cols, meta, block_rows=self.block_rows))
+                RecordingWriter(self.out, cols, meta, block_rows=self.block_rows),
+                max_rows=max(65_536, 4 * self.block_rows))
         width = len(cols)
         has_ext = "ext_x" in cols
         sent = 0
@@ -314,7 +317,21 @@ class Streamer:
             ctl._guard(lambda: ctl._begin_stream(self.rate_hz))
             if self.watchdog_timeout > 0:
                 dog = Watchdog(ctl, self.watchdog_timeout, on_trip=self._wake.set).start()
-            for k, (t, pose) in enumerate(source):
+            setpoints = iter(source)
+            k = -1
+            while True:
+                k += 1
+                try:
+                    t, pose = next(setpoints)
+                except StopIteration:
+                    break
+                except (ControllerFault, KeyboardInterrupt):
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a lazy source (a file) failed
+                    # stop the machine where it is: nothing unchecked is sent, and a stream
+                    # that just stops sending would leave a buffered path (ACS) running
+                    fault = ctl.trip(FaultKind.SOURCE_ERROR, str(exc), index=k)
+                    break
                 pose = np.asarray(pose, dtype=float)
                 if ctl.fault is not None:
                     break
@@ -422,12 +439,17 @@ def stream_trajectory(
     controller : ControllerAdapter
         Connected, no latched fault; the machine must be at the trajectory's first pose
         (see :func:`approach`).
-    validated : hexview.trajectory.ValidatedTrajectory
-        The only accepted input; must be ``feasible``.
+    validated : hexview.trajectory.ValidatedTrajectory or hexview.trajectory.CertifiedFile
+        The only accepted inputs; must be ``feasible``. A ``CertifiedFile`` (from
+        :func:`~hexview.trajectory.certify_file`) is read lazily, chunk by chunk, in memory
+        that does not depend on its length; each chunk is streamed only after its digest
+        matched the certified one, and a file changed after certification is refused before
+        the stream starts (size or mtime) or ends it with a ``source_error`` fault at the
+        first changed chunk, before any of that chunk's setpoints is sent.
     rate_hz : float, Hz
         Setpoint rate (PI over TCP: 20–100 Hz; the simulator: its servo rate or a divisor).
     out : path, optional
-        Recording CSV (DESIGN.md §3).
+        Recording CSV or Parquet (DESIGN.md §3).
     metadata, realtime, watchdog_timeout, block_rows, feedback_every
         See :class:`Streamer`.
     streamer : Streamer, optional
@@ -442,29 +464,39 @@ def stream_trajectory(
     Raises
     ------
     TypeError
-        If ``validated`` is not a ValidatedTrajectory.
+        If ``validated`` is neither a ValidatedTrajectory nor a CertifiedFile.
     ValueError
         (``InfeasibleTrajectoryError``) if it is infeasible or was validated for another
-        geometry than the adapter's.
+        geometry than the adapter's; (``TrajectoryFileChangedError``) if a certified file
+        changed.
     ControllerFault
         If the adapter has a latched fault or is not connected before the stream starts.
     """
-    vt_type = _validated_type()
-    if not isinstance(validated, vt_type):
+    from hexview.trajectory import CertifiedFile
+
+    is_file = isinstance(validated, CertifiedFile)
+    if not (is_file or isinstance(validated, _validated_type())):
         raise TypeError(
-            f"stream needs a hexview.trajectory.ValidatedTrajectory (from validate()), got "
-            f"{type(validated).__name__}"
+            f"stream needs a hexview.trajectory.ValidatedTrajectory (from certify()) or a "
+            f"CertifiedFile (from certify_file()), got {type(validated).__name__}"
         )
-    # raises InfeasibleTrajectoryError (a ValueError) when infeasible or validated for
-    # another geometry than the adapter's
+    # raises InfeasibleTrajectoryError (a ValueError) when infeasible, validated for another
+    # geometry than the adapter's, or (a certified file) changed since
     validated.require_feasible(controller.geometry)
     controller._require_motion_allowed()
-    traj = validated.trajectory
-    tt, poses = resample(traj.t, traj.poses, rate_hz)
-    controller.checker.check_static(poses[0])  # early, clear refusal (and JIT warm-up)
+    if is_file:
+        from hexview.controllers._chunked import file_setpoints
+
+        source, planned = file_setpoints(validated, rate_hz)
+        first = validated.first_pose
+    else:
+        traj = validated.trajectory
+        tt, poses = resample(traj.t, traj.poses, rate_hz)
+        source, planned, first = zip(tt, poses, strict=True), len(tt), poses[0]
+    controller.checker.check_static(first)  # early, clear refusal (and JIT warm-up)
     s = streamer or Streamer(controller, rate_hz, out, metadata, realtime, watchdog_timeout,
                              block_rows, feedback_every)
-    return s.run(zip(tt, poses, strict=True), planned=len(tt))
+    return s.run(source, planned=planned)
 
 
 class StreamHandle:

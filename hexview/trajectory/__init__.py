@@ -6,8 +6,9 @@ Pipeline (one direction, DESIGN.md §5)::
     waypoints (M, 6) ──plan()──▶ Trajectory ──validate()──▶ ValidationReport
                                     │                              │
                                     └──────── certify() ───────────┴──▶ ValidatedTrajectory
-                                                                        (the only thing a
-                                                                         controller streams)
+                                                                        (the only things a
+    trajectory file ─────────────── certify_file() ───────────────────▶ CertifiedFile
+                                    (chunk by chunk, bound to the file)  controller streams)
 
 Units: mm, degrees, seconds (DESIGN.md §1); poses ``(x, y, z, rx, ry, rz)``.
 
@@ -33,6 +34,7 @@ Validation
 from __future__ import annotations
 
 from hexview.trajectory.certify import ValidatedTrajectory, certify, geometry_fingerprint
+from hexview.trajectory.certify_file import CertifiedFile, TrajectoryFileChangedError, certify_file
 from hexview.trajectory.csv_io import (
     load_trajectory_csv,
     load_waypoints_csv,
@@ -73,6 +75,7 @@ from hexview.trajectory.validation import (
 
 __all__ = [
     "AXES",
+    "CertifiedFile",
     "DEFAULT_ACCELERATION",
     "DEFAULT_JERK",
     "DEFAULT_LEG_JERK",
@@ -86,6 +89,7 @@ __all__ = [
     "SegmentScaling",
     "PlannedChain",
     "Trajectory",
+    "TrajectoryFileChangedError",
     "VALIDATION_CONSTRAINTS",
     "ValidatedTrajectory",
     "ValidationLimits",
@@ -94,6 +98,7 @@ __all__ = [
     "ViolationInterval",
     "WaypointError",
     "certify",
+    "certify_file",
     "geometry_fingerprint",
     "load_trajectory_csv",
     "load_waypoints_csv",

@@ -14,7 +14,8 @@ import numpy as np
 
 from hexview.trajectory.types import Trajectory, WaypointError
 
-__all__ = ["TRIGGER_COLUMN", "load_waypoint_triggers", "trigger_column", "trigger_times"]
+__all__ = ["TRIGGER_COLUMN", "has_trigger_marks", "load_waypoint_triggers", "trigger_column",
+           "trigger_times"]
 
 TRIGGER_COLUMN = "trigger"
 
@@ -85,3 +86,17 @@ def trigger_times(path: str | Path) -> np.ndarray:
         return np.zeros(0)
     col = np.asarray(rec.data[TRIGGER_COLUMN], float)
     return rec.t[np.isfinite(col) & (col != 0)]
+
+
+def has_trigger_marks(path: str | Path) -> bool:
+    """True when a trajectory recording marks at least one sample in its ``trigger`` column;
+    reads that column only, chunk by chunk (bounded memory)."""
+    from hexview.recording import iter_chunks, recording_info
+
+    if TRIGGER_COLUMN not in recording_info(path)[1]:
+        return False
+    for chunk in iter_chunks(path, [TRIGGER_COLUMN]):
+        col = np.asarray(chunk[TRIGGER_COLUMN], float)
+        if (np.isfinite(col) & (col != 0)).any():
+            return True
+    return False
