@@ -167,9 +167,12 @@ def run(args: argparse.Namespace) -> int:
             if not is_sim and has_trigger_marks(args.trajectory):
                 say("hexview stream: the trajectory's trigger marks need --mode wave; "
                     "they are ignored", file=sys.stderr)
-            result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta,
-                                realtime=realtime, watchdog_timeout=args.watchdog,
-                                feedback_every=feedback_every)
+            from hexview._commands.progress import progress
+
+            with progress("streaming") as update:
+                result = ctl.stream(vt, rate_hz=rate, out=args.out, metadata=meta,
+                                    realtime=realtime, watchdog_timeout=args.watchdog,
+                                    feedback_every=feedback_every, progress=update)
     except ControllerFault as exc:
         say(f"hexview stream: {exc}", file=sys.stderr)
         return 1

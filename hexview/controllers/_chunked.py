@@ -10,6 +10,8 @@ the same interval and formula).
 
 from __future__ import annotations
 
+import queue
+import threading
 from collections.abc import Iterable, Iterator
 from typing import Any
 
@@ -79,11 +81,79 @@ def _interp(t: np.ndarray, poses: np.ndarray, tt: np.ndarray) -> tuple[np.ndarra
     return tt, np.column_stack([np.interp(tt, t, poses[:, j]) for j in range(6)])
 
 
+class _Prefetch:
+    """Runs a chunk iterator in a daemon thread up to ``depth`` chunks ahead, so that reading,
+    digesting and resampling the next chunk never stalls the streaming loop (a stall would
+    trip the watchdog or make a real-time stream late). Iterating re-raises the producer's
+    exception at the point where its chunk would have come."""
+
+    _END = object()
+
+    def __init__(self, chunks: Iterable[Any], depth: int = 2) -> None:
+        self._q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(chunks,), daemon=True,
+                                        name="hexview-prefetch")
+        self._thread.start()
+
+    def _put(self, item: Any) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self, chunks: Iterable[Any]) -> None:
+        try:
+            for item in chunks:
+                if not self._put(item):
+                    return
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the consumer
+            self._put(_Failed(exc))
+            return
+        self._put(self._END)
+
+    def __iter__(self) -> Iterator[Any]:
+        try:
+            while True:
+                item = self._q.get()
+                if item is self._END:
+                    return
+                if isinstance(item, _Failed):
+                    raise item.exc
+                yield item
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        self._stop.set()
+
+
+class _Failed:
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+
 def file_setpoints(cert: Any, rate_hz: float) -> tuple[Iterator[tuple[float, np.ndarray]], int]:
     """``((t, pose) iterator, count)`` of a :class:`~hexview.trajectory.CertifiedFile` at
-    ``rate_hz``, read lazily (each chunk after its digest matched the certified one)."""
+    ``rate_hz``, read lazily in a prefetch thread (each chunk after its digest matched).
+
+    The first chunk is read before this returns, so a file that fails at once (unreadable,
+    its first chunk changed) raises here, before a stream starts.
+    """
+    chunks = iter(_Prefetch(resample_chunks(cert.iter_samples(), rate_hz, cert.t_start,
+                                            cert.t_end)))
+    first = next(chunks, None)
+
     def setpoints() -> Iterator[tuple[float, np.ndarray]]:
-        for tt, poses in resample_chunks(cert.iter_samples(), rate_hz, cert.t_start, cert.t_end):
-            yield from zip(tt.tolist(), poses, strict=True)
+        try:
+            if first is not None:
+                yield from zip(first[0].tolist(), first[1], strict=True)
+            for tt, poses in chunks:
+                yield from zip(tt.tolist(), poses, strict=True)
+        finally:
+            chunks.close()
 
     return setpoints(), resampled_count(cert.t_start, cert.t_end, rate_hz)

@@ -138,14 +138,19 @@ def recording_columns(controller: ControllerAdapter) -> list[str]:
 
 class _BackgroundWriter:
     """Feeds a :class:`RecordingWriter` from a queue in its own thread, so that a block's
-    fsync never delays a setpoint. ``close()`` drains the queue and closes the file."""
+    fsync never delays a setpoint. Rows reach the writer a block (``batch_rows``) at a time,
+    the unit the writer makes durable anyway: one call and one set of column arrays per
+    block instead of per row, which keeps a Parquet writer's pending row group compact.
+    ``close()`` drains the queue and closes the file."""
 
-    def __init__(self, writer: RecordingWriter, max_rows: int = 65_536) -> None:
+    def __init__(self, writer: RecordingWriter, batch_rows: int = 1,
+                 max_rows: int = 65_536) -> None:
         self.writer = writer
+        self.batch_rows = max(1, int(batch_rows))
         self.error: BaseException | None = None
         # bounded, so a stream faster than the disk (the simulator) waits instead of
         # piling rows up in memory for the whole stream
-        self._q: queue.Queue = queue.Queue(maxsize=max_rows)
+        self._q: queue.Queue = queue.Queue(maxsize=max(max_rows, 2 * self.batch_rows))
         self._thread = threading.Thread(target=self._run, name="hexview-recorder", daemon=True)
         self._thread.start()
 
@@ -155,14 +160,19 @@ class _BackgroundWriter:
         self._q.put(row)
 
     def _run(self) -> None:
+        batch: list[list[object]] = []
         while True:
             row = self._q.get()
+            if row is not None:
+                batch.append(row)
+            if batch and (row is None or len(batch) >= self.batch_rows):
+                try:
+                    self.writer.write(batch)
+                except BaseException as exc:  # noqa: BLE001 - reported to the streaming loop
+                    self.error = exc
+                batch = []
             if row is None:
                 break
-            try:
-                self.writer.write([row])
-            except BaseException as exc:  # noqa: BLE001 - reported to the streaming loop
-                self.error = exc
 
     def close(self) -> None:
         self._q.put(None)
@@ -254,6 +264,9 @@ class Streamer:
         Rows per fsync'ed block of the recording; default one second of rows.
     feedback_every : int
         Read feedback every this many setpoints (1 = each).
+    progress : callable(sent, planned), optional
+        Called every ``block_rows`` setpoints (default: one second of trajectory time), e.g.
+        to update a progress bar; it must be quick.
     """
 
     def __init__(
@@ -266,8 +279,10 @@ class Streamer:
         watchdog_timeout: float | None = None,
         block_rows: int | None = None,
         feedback_every: int = 1,
+        progress: Callable[[int, int], None] | None = None,
     ) -> None:
         self.controller = controller
+        self.progress = progress
         self.rate_hz = float(rate_hz)
         self.out = None if out is None else Path(out)
         self.metadata = dict(metadata or {})
@@ -300,7 +315,7 @@ class Streamer:
             }
             writer = _BackgroundWriter(
                 RecordingWriter(self.out, cols, meta, block_rows=self.block_rows),
-                max_rows=max(65_536, 4 * self.block_rows))
+                batch_rows=self.block_rows)
         width = len(cols)
         has_ext = "ext_x" in cols
         sent = 0
@@ -357,6 +372,8 @@ class Streamer:
                 last_row = row
                 if writer is not None:
                     writer.write(row)
+                if self.progress is not None and sent % self.block_rows == 0:
+                    self.progress(sent, planned or sent)
             if ctl.fault is None:
                 ctl._guard(ctl._end_stream)
         except ControllerFault as exc:
@@ -431,6 +448,7 @@ def stream_trajectory(
     block_rows: int | None = None,
     feedback_every: int = 1,
     streamer: Streamer | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> StreamResult:
     """Stream a validated trajectory to a connected adapter and record it.
 
@@ -450,7 +468,7 @@ def stream_trajectory(
         Setpoint rate (PI over TCP: 20–100 Hz; the simulator: its servo rate or a divisor).
     out : path, optional
         Recording CSV or Parquet (DESIGN.md §3).
-    metadata, realtime, watchdog_timeout, block_rows, feedback_every
+    metadata, realtime, watchdog_timeout, block_rows, feedback_every, progress
         See :class:`Streamer`.
     streamer : Streamer, optional
         A pre-built streamer (to e-stop it from another thread); overrides the options above.
@@ -495,7 +513,7 @@ def stream_trajectory(
         source, planned, first = zip(tt, poses, strict=True), len(tt), poses[0]
     controller.checker.check_static(first)  # early, clear refusal (and JIT warm-up)
     s = streamer or Streamer(controller, rate_hz, out, metadata, realtime, watchdog_timeout,
-                             block_rows, feedback_every)
+                             block_rows, feedback_every, progress)
     return s.run(source, planned=planned)
 
 
