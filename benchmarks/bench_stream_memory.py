@@ -1,7 +1,7 @@
 """Peak memory of ``hexview stream`` to ``sim://`` for trajectories of different lengths.
 
 Run: ``.venv/bin/python benchmarks/bench_stream_memory.py [--minutes 1 10 60] [--rate 100]
-[--in-memory] [--out DIR] [--json FILE]``.
+[--in-memory [MAX_MIN]] [--out DIR] [--json FILE]``.
 
 For each duration: random feasible waypoints (the workload of ``bench_long.py``), ``hexview
 plan`` to a 2 kHz Parquet trajectory, then ``hexview stream TRAJ --controller sim:// --rate R
@@ -60,8 +60,9 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0, 60.0])
     ap.add_argument("--rate", type=float, default=100.0, help="stream rate, Hz (default 100)")
     ap.add_argument("--recording", default="parquet", choices=("parquet", "csv"))
-    ap.add_argument("--in-memory", action="store_true",
-                    help="also stream through the in-memory API, for comparison")
+    ap.add_argument("--in-memory", type=float, nargs="?", const=float("inf"), metavar="MAX_MIN",
+                    help="also stream through the in-memory API, for comparison (only the "
+                    "durations up to MAX_MIN minutes: it takes ~1 GB per 10 min)")
     ap.add_argument("--out", type=Path, help="keep the files here (default: a temp dir)")
     ap.add_argument("--json", type=Path, help="write the results as JSON")
     args = ap.parse_args()
@@ -85,7 +86,7 @@ def main() -> None:
             rec = d / f"rec_{tag}.{args.recording}"
             runs = [("hexview stream", HEXVIEW + ["stream", str(traj), "--rate", f"{args.rate:g}",
                                                   "--out", str(rec)])]
-            if args.in_memory:
+            if args.in_memory is not None and minutes <= args.in_memory:
                 runs.append(("in-memory API", [sys.executable, "-c", IN_MEMORY, str(traj),
                                                f"{args.rate:g}", str(d / f"mem_{tag}.parquet")]))
             for name, cmd in runs:

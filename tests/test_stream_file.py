@@ -120,6 +120,21 @@ def test_a_file_rewritten_after_certification_is_refused(classic, tmp_path, suff
     assert ctl.sim.ticks == 0 and len(ctl.ticks_per_setpoint) == 0  # nothing was sent
 
 
+def _edit_in_place_keeping_size_and_mtime(path, data_row: int) -> None:
+    """Change the last digit of ``cmd_x`` in one data row; restore the mtime."""
+    st = os.stat(path)
+    lines = path.read_text().splitlines(keepends=True)
+    row = next(i for i, s in enumerate(lines) if s.startswith("t,")) + 1 + data_row
+    cells = lines[row].split(",")
+    x = cells[1]
+    digit = next(i for i in range(len(x) - 1, -1, -1) if x[i].isdigit())
+    cells[1] = x[:digit] + str((int(x[digit]) + 1) % 10) + x[digit + 1:]
+    lines[row] = ",".join(cells)
+    path.write_text("".join(lines))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert (os.stat(path).st_size, os.stat(path).st_mtime_ns) == (st.st_size, st.st_mtime_ns)
+
+
 def test_a_file_changed_in_place_with_its_mtime_restored_stops_before_the_changed_chunk(
         classic, tmp_path):
     """Same size, same mtime: the digests catch it, at the first changed chunk, before any of
@@ -127,18 +142,7 @@ def test_a_file_changed_in_place_with_its_mtime_restored_stops_before_the_change
     path = save_trajectory_csv(tmp_path / "t.csv", certify(classic, plan(WAYPOINTS)))
     cert = certify_file(classic, path, chunk_rows=CHUNK)
     starts = [ch[5] for ch in iter_trajectory_chunks(path, CHUNK)]
-    st = os.stat(path)
-    lines = path.read_text().splitlines(keepends=True)
-    head = next(i for i, s in enumerate(lines) if s.startswith("t,"))
-    row = head + 1 + 5 * CHUNK + 10  # a data row in the sixth chunk
-    cells = lines[row].split(",")
-    x = cells[1]
-    digit = next(i for i in range(len(x) - 1, -1, -1) if x[i].isdigit() and x[i] != ".")
-    cells[1] = x[:digit] + str((int(x[digit]) + 1) % 10) + x[digit + 1:]  # the last digit
-    lines[row] = ",".join(cells)
-    path.write_text("".join(lines))
-    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
-    assert (os.stat(path).st_size, os.stat(path).st_mtime_ns) == (cert.size, cert.mtime_ns)
+    _edit_in_place_keeping_size_and_mtime(path, 5 * CHUNK + 10)  # in the sixth chunk
     out = tmp_path / "rec.csv"
     ctl, res = _stream(classic, cert, out, 1000.0)
     assert not res.completed and res.fault.kind is FaultKind.SOURCE_ERROR and res.fault.stopped
@@ -149,6 +153,17 @@ def test_a_file_changed_in_place_with_its_mtime_restored_stops_before_the_change
     assert rec.data["event"][-1] == "fault:source_error" and len(rec) == res.sent + 1
     assert 0 < res.sent < res.planned and rec.t[-1] <= t_cut
     assert res.sent == np.count_nonzero(np.arange(res.planned) / 1000.0 <= t_cut + 1e-12)
+
+
+def test_a_first_chunk_changed_in_place_is_refused_before_the_stream_starts(classic, tmp_path):
+    path = save_trajectory_csv(tmp_path / "t.csv", certify(classic, plan(WAYPOINTS)))
+    cert = certify_file(classic, path, chunk_rows=CHUNK)
+    _edit_in_place_keeping_size_and_mtime(path, 100)
+    ctl = SimulatedController(classic)
+    ctl.connect()
+    with pytest.raises(TrajectoryFileChangedError, match="samples 0..[0-9]+ differ"):
+        ctl.stream(cert, rate_hz=1000.0, realtime=False)
+    assert ctl.sim.ticks == 0 and len(ctl.ticks_per_setpoint) == 0 and ctl.fault is None
 
 
 def test_an_infeasible_chunk_is_refused_before_anything_is_sent(classic, tmp_path, capsys):

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["file_setpoints", "resample_chunks", "resampled_count"]
+__all__ = ["FileSetpoints", "resample_chunks", "resampled_count"]
 
 
 def _grid(t0: float, t_end: float, rate_hz: float) -> tuple[float, int, bool]:
@@ -136,24 +136,38 @@ class _Failed:
         self.exc = exc
 
 
-def file_setpoints(cert: Any, rate_hz: float) -> tuple[Iterator[tuple[float, np.ndarray]], int]:
-    """``((t, pose) iterator, count)`` of a :class:`~hexview.trajectory.CertifiedFile` at
+class FileSetpoints:
+    """The ``(t, pose)`` setpoints of a :class:`~hexview.trajectory.CertifiedFile` at
     ``rate_hz``, read lazily in a prefetch thread (each chunk after its digest matched).
 
-    The first chunk is read before this returns, so a file that fails at once (unreadable,
-    its first chunk changed) raises here, before a stream starts.
+    The first chunk is read when this is made, so a file that fails at once (unreadable, its
+    first chunk changed) raises here, before a stream starts. :meth:`close` stops the
+    prefetch thread (the stream calls it however it ends).
+
+    Attributes
+    ----------
+    count : int
+        Number of setpoints.
     """
-    chunks = iter(_Prefetch(resample_chunks(cert.iter_samples(), rate_hz, cert.t_start,
-                                            cert.t_end)))
-    first = next(chunks, None)
 
-    def setpoints() -> Iterator[tuple[float, np.ndarray]]:
+    def __init__(self, cert: Any, rate_hz: float) -> None:
+        self.count = resampled_count(cert.t_start, cert.t_end, rate_hz)
+        self._prefetch = _Prefetch(resample_chunks(cert.iter_samples(), rate_hz,
+                                                   cert.t_start, cert.t_end))
+        self._chunks = iter(self._prefetch)
         try:
-            if first is not None:
-                yield from zip(first[0].tolist(), first[1], strict=True)
-            for tt, poses in chunks:
-                yield from zip(tt.tolist(), poses, strict=True)
-        finally:
-            chunks.close()
+            self._first = next(self._chunks, None)
+        except BaseException:
+            self.close()
+            raise
 
-    return setpoints(), resampled_count(cert.t_start, cert.t_end, rate_hz)
+    def __iter__(self) -> Iterator[tuple[float, np.ndarray]]:
+        if self._first is not None:
+            tt, poses = self._first
+            self._first = None
+            yield from zip(tt.tolist(), poses, strict=True)
+        for tt, poses in self._chunks:
+            yield from zip(tt.tolist(), poses, strict=True)
+
+    def close(self) -> None:
+        self._prefetch.close()

@@ -503,18 +503,23 @@ def stream_trajectory(
     validated.require_feasible(controller.geometry)
     controller._require_motion_allowed()
     if is_file:
-        from hexview.controllers._chunked import file_setpoints
+        from hexview.controllers._chunked import FileSetpoints
 
-        source, planned = file_setpoints(validated, rate_hz)
-        first = validated.first_pose
+        controller.checker.check_static(validated.first_pose)  # early, clear refusal
+        setpoints = FileSetpoints(validated, rate_hz)  # reads the first chunk (or raises)
+        source, planned, close = iter(setpoints), setpoints.count, setpoints.close
     else:
         traj = validated.trajectory
         tt, poses = resample(traj.t, traj.poses, rate_hz)
-        source, planned, first = zip(tt, poses, strict=True), len(tt), poses[0]
-    controller.checker.check_static(first)  # early, clear refusal (and JIT warm-up)
+        controller.checker.check_static(poses[0])  # early, clear refusal (and JIT warm-up)
+        source, planned, close = zip(tt, poses, strict=True), len(tt), None
     s = streamer or Streamer(controller, rate_hz, out, metadata, realtime, watchdog_timeout,
                              block_rows, feedback_every, progress)
-    return s.run(source, planned=planned)
+    try:
+        return s.run(source, planned=planned)
+    finally:
+        if close is not None:
+            close()
 
 
 class StreamHandle:
