@@ -17,11 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from hexview.constraints import feasible
 from hexview.controllers.simulated import SimulatedController
 from hexview.geometry import default_geometry
 from hexview.recording import recording_info
-from hexview.trajectory import MotionLimits, certify_file, plan_chain, plan_to_file
+from hexview.trajectory import (
+    MotionLimits,
+    certify_file,
+    load_waypoints_csv,
+    plan_chain,
+    plan_to_file,
+)
 
 
 def main() -> None:
@@ -32,15 +37,12 @@ def main() -> None:
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp())
     geom = default_geometry()
-    rng = np.random.default_rng(0)
-    w = rng.uniform(-1, 1, (int(args.seconds) + 2, 6)) * [6, 6, 4, 1.5, 1.5, 2]
-    w = w[feasible(geom, w)]
-    w[0] = 0
-    limits = MotionLimits(velocity=(3, 3, 3, 1.2, 1.2, 1.2))
-    chain = plan_chain(w, limits)
-    keep = int(np.searchsorted(chain.waypoint_indices / chain.rate_hz, args.seconds)) + 1
+    square, _ = load_waypoints_csv(Path(__file__).parent / "data" / "waypoints_square.csv")
+    lap = plan_chain(square, MotionLimits(velocity=1.0)).duration
+    laps = max(1, int(np.ceil(args.seconds / lap)))  # go round the square until long enough
+    loop = np.vstack([square[:-1]] * laps + [square[-1:]])
     traj = out / "traj.parquet"
-    plan_to_file(geom, plan_chain(w[:keep], limits), traj)
+    plan_to_file(geom, plan_chain(loop, MotionLimits(velocity=1.0)), traj)
 
     cert = certify_file(geom, traj)  # one pass: validation + digests, chunk by chunk
     print(f"{traj}: {cert.report.summary()}; digest {cert.digest[:16]}…, "
