@@ -192,7 +192,7 @@ def open_parquet(path: str | Path) -> tuple[pq.ParquetFile, bool]:
     """
     path = Path(path)
     try:
-        return pq.ParquetFile(path, memory_map=True), False
+        return pq.ParquetFile(path, memory_map=False), False
     except (pa.ArrowInvalid, OSError):
         end = _last_footer_end(path)
         if end is None:

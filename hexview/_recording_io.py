@@ -271,11 +271,12 @@ def _parquet_batches(path: Path, columns, start: int, chunk_rows: int):
         first += n
     if not groups:
         return
-    row = offsets[0]
-    for batch in pf.iter_batches(batch_size=chunk_rows, row_groups=groups, columns=want,
-                                 use_threads=False):
-        yield row, want, [batch.column(c) for c in want]
-        row += batch.num_rows
+    del chunk_rows  # the caller cuts each group into chunks
+    for g, row in zip(groups, offsets, strict=True):
+        # one group at a time, each with its own read: a reader over many groups
+        # (iter_batches) keeps memory per group read, which then grows with the file
+        table = pf.read_row_group(g, columns=want, use_threads=False)
+        yield row, want, [table.column(c) for c in want]
 
 
 def _csv_batches(path: Path, columns, start: int):

@@ -6,9 +6,9 @@ Pipeline (one direction, DESIGN.md §5)::
     waypoints (M, 6) ──plan()──▶ Trajectory ──validate()──▶ ValidationReport
                                     │                              │
                                     └──────── certify() ───────────┴──▶ ValidatedTrajectory
-                                                                        (the only things a
-    trajectory file ─────────────── certify_file() ───────────────────▶ CertifiedFile
-                                    (chunk by chunk, bound to the file)  controller streams)
+    trajectory file (CSV/Parquet) ── certify_file() ──────────────────▶ CertifiedFile
+      (validated and digested chunk by chunk; bound to size, mtime, digests)
+                                          the only things a controller streams ─┘
 
 Units: mm, degrees, seconds (DESIGN.md §1); poses ``(x, y, z, rx, ry, rz)``.
 
