@@ -187,3 +187,20 @@ def test_an_infeasible_chunk_is_refused_before_anything_is_sent(classic, tmp_pat
     err = capsys.readouterr().err
     assert rc == 2 and "not streamed, validation failed" in err
     assert ref.first_violation.describe() in err
+
+
+def test_has_trigger_marks_reads_only_the_trigger_column(classic, tmp_path):
+    from hexview.trajectory.triggers import has_trigger_marks, trigger_times
+
+    vt = certify(classic, plan(WAYPOINTS))
+    n = len(vt.trajectory)
+    marks = np.full(n, np.nan)
+    marks[n - 3] = 1.0  # one mark, near the end
+    for suffix in (".csv", ".parquet"):
+        plain = save_trajectory_csv(tmp_path / f"plain{suffix}", vt)
+        empty = save_trajectory_csv(tmp_path / f"empty{suffix}", vt,
+                                    columns={"trigger": np.full(n, np.nan)})
+        marked = save_trajectory_csv(tmp_path / f"marked{suffix}", vt,
+                                     columns={"trigger": marks})
+        assert not has_trigger_marks(plain) and not has_trigger_marks(empty)
+        assert has_trigger_marks(marked) and trigger_times(marked).size == 1
