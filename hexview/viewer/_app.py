@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import ipaddress
 import json
 import os
@@ -28,6 +29,7 @@ __all__ = ["HexapodViewer", "Panel", "PanelFactory", "is_loopback", "run_viewer"
 
 FrameListener = Callable[[PoseFrame, Snapshot], None]
 GeometryListener = Callable[[Snapshot], None]
+PreviewListener = Callable[[Geometry, Snapshot], None]
 PoseListener = Callable[[np.ndarray, object], None]
 
 
@@ -126,6 +128,9 @@ class HexapodViewer:
         self._scene_lock = threading.RLock()
         self._frame_listeners: list[FrameListener] = []
         self._geometry_listeners: list[GeometryListener] = []
+        self._preview_listeners: list[PreviewListener] = []
+        self._preview: tuple[Geometry, int] | None = None  # (geometry, state version it is on)
+        self.previews_drawn = 0
         self._pose_listeners: list[PoseListener] = []
         self._extra_state: dict[str, Callable[[], Any]] = {}
         self.panels: dict[str, Any] = {}
@@ -202,6 +207,13 @@ class HexapodViewer:
         self._geometry_listeners.append(cb)
         return cb
 
+    def on_geometry_preview(self, cb: PreviewListener) -> PreviewListener:
+        """Call ``cb(geometry, snapshot)`` when :meth:`preview_geometry` shows a geometry that
+        is not applied yet (from the previewing thread, inside the preview's atomic batch:
+        keep it cheap, e.g. a coarse cloud). ``snapshot`` is the applied state."""
+        self._preview_listeners.append(cb)
+        return cb
+
     def on_pose_set(self, cb: PoseListener) -> PoseListener:
         """Call ``cb(pose, source)`` synchronously whenever :meth:`set_pose` changes the pose;
         ``source`` is whatever the caller passed (panels pass themselves, to skip echoes)."""
@@ -245,11 +257,40 @@ class HexapodViewer:
         validate(geometry)
         with self._scene_lock:
             self.state.set_geometry(geometry)
-            self.scene.build(geometry)
+            self._preview = None
+            with self.server.atomic():
+                self.scene.reshape(geometry)
         snap = self.state.snapshot()
         for cb in self._geometry_listeners:
             cb(snap)
         self._worker.request()
+
+    def preview_geometry(self, geometry: Geometry) -> None:
+        """Draw ``geometry`` at the current pose without applying it: the hexapod's nodes are
+        updated in place and the preview listeners run (all in one atomic batch, so a browser
+        renders it once), but the state, the limits and every :meth:`on_geometry` listener
+        (slider ranges, cloud, metrics) stay on the applied geometry until
+        :meth:`set_geometry`. For fast edits (a slider drag): the Design panel previews each
+        value and applies the last one when the drag pauses. ``geometry`` must be valid
+        (validated by the caller; only the cheap part is redone here)."""
+        t0 = time.perf_counter()
+        with self._scene_lock:
+            snap = self.state.snapshot()
+            self._preview = (geometry, snap.geometry_version)
+            frame = self.compute_frame(self._preview_snapshot(snap, geometry))
+            with self.server.atomic():
+                self.scene.reshape(geometry)
+                self.scene.update(self.server, geometry, frame)
+                for cb in self._preview_listeners:
+                    cb(geometry, snap)
+            self.last_frame = frame
+        self.previews_drawn += 1
+        self.render_ms = [*self.render_ms[-199:], 1e3 * (time.perf_counter() - t0)]
+
+    @staticmethod
+    def _preview_snapshot(snap: Snapshot, geometry: Geometry) -> Snapshot:
+        home = evaluate_constraints(geometry, np.zeros((1, 6)))
+        return dataclasses.replace(snap, geometry=geometry, home_report=home)
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
         """Wait until the newest pose has been drawn (and panels' workers are idle)."""
@@ -290,6 +331,10 @@ class HexapodViewer:
         t0 = time.perf_counter()
         with self._scene_lock:
             snap = self.state.snapshot()
+            preview = self._preview
+            if preview is not None and preview[1] == snap.geometry_version:
+                # a pose change while a geometry is previewed: draw the previewed one
+                snap = self._preview_snapshot(snap, preview[0])
             frame = self.compute_frame(snap)
             self.scene.update(self.server, snap.geometry, frame)
             self.last_frame = frame

@@ -61,7 +61,19 @@ class HexapodScene:
         scene.set_up_direction("+z")
         self.build(geometry)
 
-    # -- static part (rebuilt when the geometry changes) --------------------------------------
+    # -- static part (follows the geometry) ----------------------------------------------------
+    @staticmethod
+    def _sizes(geom: Geometry) -> dict[str, float]:
+        """Joint-sized details (m), scaled with the machine so small and large hexapods both
+        look right."""
+        s = sm.SCALE
+        r = max(geom.base_radius, geom.platform_radius)
+        joint_r = max(0.035 * r, 2.0)
+        thick = max(0.06 * r, 4.0)
+        return {"r": r * s, "joint": joint_r * s, "rim": max(0.12 * r, 6.0),
+                "thick": thick, "ground": float(np.ceil(5.0 * r * s * 10) / 10),
+                "ground_z": float(geom.base_joints[:, 2].min() - thick) * s}
+
     def build(self, geom: Geometry) -> None:
         """(Re)create every node for a geometry, at the home pose."""
         # Children first: removing a parent already removes its children in viser.
@@ -69,59 +81,86 @@ class HexapodScene:
         for h in reversed(self._static):
             h.remove()
         self._static = []
-        s, sc = sm.SCALE, self._scene
-        r = max(geom.base_radius, geom.platform_radius)
-        # Joint-sized details scale with the machine so small and large hexapods both look right.
-        joint_r = max(0.035 * r, 2.0)
-        rim, thick = max(0.12 * r, 6.0), max(0.06 * r, 4.0)
-
-        size = float(np.ceil(5.0 * r * s * 10) / 10)  # m, rounded up to 0.1 m
-        self._static.append(sc.add_grid(
-            "/ground", width=size, height=size, cell_size=0.01, section_size=0.1,
-            position=(0.0, 0.0, float(geom.base_joints[:, 2].min() - thick) * s),
-        ))
-        self._static.append(sc.add_frame("/base", axes_length=0.6 * r * s,
-                                         axes_radius=0.012 * r * s))
-        base_plate = sm.plate_mesh(geom.base_joints, rim=rim, thickness=thick, below=True,
-                                   color=BASE_COLOR)
-        self._static.append(sc.add_mesh_simple(
+        s, sc, d = sm.SCALE, self._scene, self._sizes(geom)
+        self._geometry = geom
+        self.ground = sc.add_grid(
+            "/ground", width=d["ground"], height=d["ground"], cell_size=0.01,
+            section_size=0.1, position=(0.0, 0.0, d["ground_z"]))
+        self.base = sc.add_frame("/base", axes_length=0.6 * d["r"], axes_radius=0.012 * d["r"])
+        base_plate = sm.plate_mesh(geom.base_joints, rim=d["rim"], thickness=d["thick"],
+                                   below=True, color=BASE_COLOR)
+        self.base_plate = sc.add_mesh_simple(
             "/base/plate", vertices=base_plate.vertices * s, faces=base_plate.faces,
-            color=BASE_COLOR, flat_shading=True))
-        for i, b in enumerate(geom.base_joints):
-            self._static.append(sc.add_icosphere(
-                f"/base/joints/{i + 1}", radius=joint_r * s, color=JOINT_COLOR,
-                position=tuple(b * s), subdivisions=2))
+            color=BASE_COLOR, flat_shading=True)
+        self.base_joints = [sc.add_icosphere(
+            f"/base/joints/{i + 1}", radius=d["joint"], color=JOINT_COLOR,
+            position=tuple(b * s), subdivisions=2) for i, b in enumerate(geom.base_joints)]
 
         pos, wxyz = sm.platform_transform(geom, np.zeros(6))
-        self.platform = sc.add_frame("/platform", axes_length=0.45 * r * s,
-                                     axes_radius=0.01 * r * s, position=pos, wxyz=wxyz)
-        self._static.append(self.platform)
-        plat_plate = sm.plate_mesh(geom.platform_joints, rim=rim, thickness=thick, below=False,
-                                   color=PLATFORM_COLOR)
+        self.platform = sc.add_frame("/platform", axes_length=0.45 * d["r"],
+                                     axes_radius=0.01 * d["r"], position=pos, wxyz=wxyz)
+        plat_plate = sm.plate_mesh(geom.platform_joints, rim=d["rim"], thickness=d["thick"],
+                                   below=False, color=PLATFORM_COLOR)
         # Translucent: the workspace cloud sits around the pivot, i.e. inside this plate.
-        self._static.append(sc.add_mesh_simple(
+        self.platform_plate = sc.add_mesh_simple(
             "/platform/plate", vertices=plat_plate.vertices * s, faces=plat_plate.faces,
-            color=PLATFORM_COLOR, flat_shading=True, opacity=0.6, side="double"))
-        for i, p in enumerate(geom.platform_joints):
-            self._static.append(sc.add_icosphere(
-                f"/platform/joints/{i + 1}", radius=joint_r * s, color=JOINT_COLOR,
-                position=tuple(p * s), subdivisions=2))
+            color=PLATFORM_COLOR, flat_shading=True, opacity=0.6, side="double")
+        self.platform_joints = [sc.add_icosphere(
+            f"/platform/joints/{i + 1}", radius=d["joint"], color=JOINT_COLOR,
+            position=tuple(p * s), subdivisions=2) for i, p in enumerate(geom.platform_joints)]
 
         legs = sm.leg_cylinders(geom, np.zeros(6))
         self.bodies, self.rods = [], []
         for i in range(6):
             self.bodies.append(sc.add_cylinder(
-                f"/legs/{i + 1}/body", radius=1.6 * joint_r * s, height=legs.body_length,
+                f"/legs/{i + 1}/body", radius=1.6 * d["joint"], height=legs.body_length,
                 color=tuple(int(c) for c in sm.GREEN), position=legs.body_center[i],
                 wxyz=legs.wxyz[i], radial_segments=20))
             self.rods.append(sc.add_cylinder(
-                f"/legs/{i + 1}/rod", radius=0.7 * joint_r * s, height=float(legs.rod_length[i]),
+                f"/legs/{i + 1}/rod", radius=0.7 * d["joint"], height=float(legs.rod_length[i]),
                 color=ROD_COLOR, position=legs.rod_center[i], wxyz=legs.wxyz[i],
                 radial_segments=12))
-        self._static += self.bodies + self.rods
         self.binding_label = sc.add_label("/legs/binding", text="", position=(0.0, 0.0, 0.0))
-        self._static.append(self.binding_label)
+        self._static = [self.ground, self.base, self.base_plate, *self.base_joints,
+                        self.platform, self.platform_plate, *self.platform_joints,
+                        *self.bodies, *self.rods, self.binding_label]
         self.collision.build(geom)
+
+    def reshape(self, geom: Geometry) -> None:
+        """Show another geometry by updating the existing nodes in place (sizes, joint
+        positions, plate meshes): no node is removed or added, so a browser only updates a few
+        buffers instead of rebuilding the scene. Falls back to :meth:`build` when the nodes do
+        not fit (another number of joints). The caller wraps it in ``server.atomic()`` together
+        with the next :meth:`update` (the legs' lengths follow there)."""
+        old = self._geometry
+        if len(geom.base_joints) != len(old.base_joints) or \
+                len(geom.platform_joints) != len(old.platform_joints):
+            self.build(geom)
+            return
+        s, d = sm.SCALE, self._sizes(geom)
+        self._geometry = geom
+        self.ground.width = self.ground.height = d["ground"]
+        self.ground.position = (0.0, 0.0, d["ground_z"])
+        self.base.axes_length, self.base.axes_radius = 0.6 * d["r"], 0.012 * d["r"]
+        self.platform.axes_length, self.platform.axes_radius = 0.45 * d["r"], 0.01 * d["r"]
+        for joints, nodes, plate, below, color in (
+                (geom.base_joints, self.base_joints, self.base_plate, True, BASE_COLOR),
+                (geom.platform_joints, self.platform_joints, self.platform_plate, False,
+                 PLATFORM_COLOR)):
+            mesh = sm.plate_mesh(joints, rim=d["rim"], thickness=d["thick"], below=below,
+                                 color=color)
+            plate.vertices = mesh.vertices * s
+            plate.faces = mesh.faces
+            for node, j in zip(nodes, joints, strict=True):
+                node.radius = d["joint"]
+                node.position = tuple(j * s)
+        for body, rod in zip(self.bodies, self.rods, strict=True):
+            body.radius, rod.radius = 1.6 * d["joint"], 0.7 * d["joint"]
+        body_length = sm.leg_cylinders(geom, np.zeros(6)).body_length
+        for body in self.bodies:
+            body.height = body_length
+        if geom.collision is not old.collision:
+            self.collision.build(geom)
 
     # -- per-pose update ---------------------------------------------------------------------
     def update(self, server: viser.ViserServer, geom: Geometry, frame: PoseFrame) -> None:

@@ -3,9 +3,21 @@ its limits, volume and condition-number range follow, undo/redo, save, and compa
 pinned geometry (:mod:`hexview.viewer._panels.design_compare`).
 
 Edits never block the GUI thread: a slider or box only stores the newest request and wakes a
-:class:`~hexview.viewer._worker.LatestWorker`, which builds, validates and applies the newest
-one (so a drag is coalesced like pose changes). A request that makes home infeasible or
-singular is reported in words and the last valid geometry stays drawn. The metrics (volume,
+:class:`~hexview.viewer._worker.LatestWorker`, which builds and validates the newest one (so a
+drag is coalesced like pose changes). Applying a geometry is expensive (limits, pose-slider
+ranges, the live cloud, projections, volume and condition numbers, and in the browser a
+re-render of all of them), so the worker works in two steps:
+
+1. *preview*: every new valid value is drawn at once, at most every
+   :data:`PREVIEW_INTERVAL_S`: the hexapod's nodes are updated in place and the live cloud is
+   redrawn coarsely (:meth:`~hexview.viewer.HexapodViewer.preview_geometry`), in one batch;
+2. *apply*: once no new value came for :data:`SETTLE_S` (the drag paused or ended, or it was a
+   single edit), the newest valid value is applied for real
+   (:meth:`~hexview.viewer.HexapodViewer.set_geometry`), and everything follows.
+
+So a drag costs a few cheap previews and one full recompute per pause, and the last value
+always ends fully applied. A request that makes home infeasible or singular is reported in
+words and the last valid geometry stays drawn (and is the one applied). The metrics (volume,
 condition numbers, compare) run in a second worker, so they never delay the scene.
 """
 
@@ -52,6 +64,11 @@ SLIDER_SPECS: dict[str, tuple[str, float, float, float]] = {
 }
 #: Consecutive edits of the same control closer than this (s) are one undo step (a drag).
 MERGE_WINDOW_S = 1.0
+#: A value is applied for real once no newer one came for this long (s): a drag "pauses".
+SETTLE_S = 0.25
+#: At most one preview per this interval (s) goes to the browsers during a drag (a software-GL
+#: browser needs ~0.15–0.3 s to render one; more would queue up behind each other).
+PREVIEW_INTERVAL_S = 0.15
 JOINT_LABELS = tuple(f"B{i}" for i in range(1, 7)) + tuple(f"P{i}" for i in range(1, 7))
 
 
@@ -75,8 +92,17 @@ class DesignPanel:
         self.saved: str | None = None
         self.applied_at: float | None = None
         self.applied_count = 0
+        """Full applies (each recomputes limits, ranges, cloud and metrics)."""
+        self.previewed_at: float | None = None
+        self.previewed_at_mono: float | None = None
+        self.preview_count = 0
         self.requests = 0
-        self._lock = threading.Lock()
+        self.pauses = 0
+        """Requests that came :data:`SETTLE_S` or more after the previous one; a drag gets at
+        most ``pauses + 1`` full applies."""
+        self._lock = threading.Condition()  # guards _pending; notified on every request
+        self._pending_at = 0.0
+        self._stopping = False
         self._hist_lock = threading.RLock()  # GUI threads (undo/redo) and the apply worker
         self._pending: tuple[str, Any, str, str | None] | None = None
         self._expect: Geometry | None = None  # the geometry we are applying (skip its echo)
@@ -141,6 +167,9 @@ class DesignPanel:
         return self._metrics_worker.wait_idle(max(deadline - time.monotonic(), 0.0)) and ok
 
     def stop(self) -> None:
+        with self._lock:
+            self._stopping = True
+            self._lock.notify_all()
         self._apply_worker.stop()
         self._metrics_worker.stop()
 
@@ -186,8 +215,12 @@ class DesignPanel:
 
     def _request(self, item: tuple[str, Any, str, str | None]) -> None:
         with self._lock:
-            self._pending = item
+            now = time.monotonic()
+            if now - self._pending_at >= SETTLE_S:
+                self.pauses += 1
+            self._pending, self._pending_at = item, now
             self.requests += 1
+            self._lock.notify_all()
         self._apply_worker.request()
 
     def request_params(self, params: ClassicParams, control: str | None = None) -> None:
@@ -222,24 +255,70 @@ class DesignPanel:
         return payload, None
 
     def _apply(self) -> None:
-        with self._lock:
-            item, self._pending = self._pending, None
-        if item is None:
-            return
-        kind, payload, how, control = item
+        """The worker job: preview new values, apply the newest valid one once they stop."""
+        valid: tuple | None = None  # (geometry, params, item) newest valid, not yet applied
+        shown = False  # whether `valid` is previewed
+        last = 0.0  # when the newest request came
+        while True:
+            with self._lock:
+                item, self._pending = self._pending, None
+                if item is not None:
+                    last = self._pending_at
+            if item is not None:
+                try:
+                    geom, params = self._build(item[0], item[1])
+                except GeometryError as exc:
+                    self._refuse(exc)
+                else:
+                    valid, shown, self.error = (geom, params, item), False, None
+                    if item[0] == "history":  # undo/redo: a click, nothing to coalesce
+                        break
+            if valid is None:
+                return  # only refused values since the last apply: nothing new to draw
+            now = time.monotonic()
+            since = now - (self.previewed_at_mono or 0.0)
+            if not shown and since >= PREVIEW_INTERVAL_S:
+                self._preview(valid[0], valid[2][2])
+                shown = True
+            due = last + SETTLE_S
+            if not shown:
+                due = min(due, now + PREVIEW_INTERVAL_S - since)
+            with self._lock:
+                while self._pending is None and not self._stopping and \
+                        (left := due - time.monotonic()) > 0:
+                    self._lock.wait(left)
+                if self._stopping:
+                    return
+                if self._pending is not None or time.monotonic() < last + SETTLE_S:
+                    continue  # a newer value, or only the preview was due
+            break
+        self._apply_full(*valid)
+
+    def _refuse(self, exc: GeometryError) -> None:
+        self._expect = None
+        self.error = str(exc)
+        last = self.app.geometry.name
+        self.status.content = (f"**Not applied:** {self._plain(str(exc)).rstrip('.')}. "
+                               f"Still showing the last valid geometry (**{last}**).")
+        self.app.write_state()
+
+    def _preview(self, geom: Geometry, how: str) -> None:
+        with self.app.server.atomic():  # the hexapod, the coarse cloud and the words together
+            self.app.preview_geometry(geom)
+            self.status.content = (f"previewing: {how.splitlines()[0]}; limits, cloud, volume "
+                                   "and condition numbers follow when you pause")
+        self.previewed_at, self.previewed_at_mono = time.time(), time.monotonic()
+        self.preview_count += 1
+
+    def _apply_full(self, geom: Geometry, params: ClassicParams | None,
+                    item: tuple[str, Any, str, str | None]) -> None:
+        kind, _payload, how, control = item
         try:
-            geom, params = self._build(kind, payload)
             self._expect = geom
             self.app.set_geometry(geom)
         except GeometryError as exc:
-            self._expect = None
-            self.error = str(exc)
-            last = self.app.geometry.name
-            self.status.content = (f"**Not applied:** {self._plain(str(exc)).rstrip('.')}. "
-                                   f"Still showing the last valid geometry (**{last}**).")
-            self.app.write_state()
+            self._refuse(exc)
             return
-        self.error = None
         with self._hist_lock:
             if kind != "history":
                 now = time.monotonic()
@@ -256,7 +335,8 @@ class DesignPanel:
         # the metrics worker (coalesced further: a drag does not re-render them 20 times a s)
         self._sync(geom, sliders=kind != "params", joints=False)
         self._joints_dirty = True
-        self.status.content = f"applied: {how.splitlines()[0]}"
+        if self.error is None:  # else the refusal stays shown, with this (its last valid) one
+            self.status.content = f"applied: {how.splitlines()[0]}"
         self._buttons()
         self.applied_at = time.time()
         self.applied_count += 1
@@ -375,6 +455,9 @@ class DesignPanel:
             "requests": self.requests,
             "applied_count": self.applied_count,
             "applied_at": self.applied_at,
+            "preview_count": self.preview_count,
+            "previewed_at": self.previewed_at,
+            "pauses": self.pauses,
             "history": {"edits": self.history.edits, "can_undo": self.history.can_undo,
                         "can_redo": self.history.can_redo},
             "saved": self.saved,

@@ -27,6 +27,8 @@ __all__ = ["WorkspacePanel"]
 #: Grid step of the boundary mesh, mm (coarser than the workspace module's default: it is
 #: recomputed live; exports use the same mesh).
 BOUNDARY_STEP = 2.0
+#: Points of the coarse cloud drawn while a geometry is only previewed (a slider drag).
+PREVIEW_POINTS = 3000
 CLOUD_NODE = "/workspace/cloud"
 BOUNDARY_NODE = "/workspace/boundary"
 
@@ -90,6 +92,7 @@ class WorkspacePanel:
         self.point_size.on_update(self._on_point_size)
         app.on_pose_set(self._on_pose_set)
         app.on_geometry(lambda _s: self.request())
+        app.on_geometry_preview(self._on_preview)
         app.add_state_field("workspace", self.state_dict)
         self._worker = LatestWorker(self._compute, name="hexview-cloud",
                                     on_error=self._on_error)
@@ -121,6 +124,25 @@ class WorkspacePanel:
         self._hidden = bool(hidden)
         if self._pc is not None:
             self._pc.visible = bool(self.show_cloud.value) and not self._hidden
+
+    def _on_preview(self, geom: Any, snap: Snapshot) -> None:
+        """A previewed (not yet applied) geometry: redraw the cloud coarsely for it and hide
+        the boundary mesh; :attr:`cloud`, the exports and the full cloud stay on the applied
+        geometry, whose next recompute (after the apply) redraws everything."""
+        if self._mesh_node is not None:
+            self._mesh_node.visible = False
+        if self._ws is None or self._pc is None or not self.show_cloud.value or self._hidden:
+            return
+        orient = tuple(float(v) for v in snap.pose[3:])
+        cloud = self._ws.live_cloud(geom, orientation=orient, color_by=str(self.color_by.value),
+                                    n_points=min(PREVIEW_POINTS, self.app.cloud_points), seed=0)
+        pts = ((np.asarray(cloud.points) + [0.0, 0.0, geom.home_z]) * SCALE).astype(np.float32)
+        cols = (_colors(cloud.values, cloud.value_name)[0] if len(pts)
+                else np.zeros((0, 3), np.uint8))
+        with self._lock:
+            self._pc.points = pts
+            self._pc.colors = cols
+            self._cloud_key = self._mesh_key = None  # the node no longer shows the full cloud
 
     def _on_point_size(self, _e: viser.GuiEvent) -> None:
         if self._pc is not None:
