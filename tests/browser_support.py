@@ -53,6 +53,7 @@ __all__ = [
     "ViewerProcess",
     "changed_pixels",
     "click_button",
+    "drawn_at",
     "free_port",
     "png_to_array",
     "require_browser",
@@ -148,6 +149,29 @@ def click_button(page: Any, text: str) -> None:
     btn = page.get_by_role("button", name=re.compile(f"^{re.escape(text)}$"))
     btn.first.scroll_into_view_if_needed()
     btn.first.click()
+
+
+_DRAWN_JS = """async ([texts, timeoutMs]) => {
+    const frame = () => new Promise(r => requestAnimationFrame(r));
+    const end = performance.now() + timeoutMs;
+    while (!texts.every(t => document.body.innerText.includes(t))) {
+        if (performance.now() > end) return null;
+        await frame();
+    }
+    await frame(); await frame();  // the frame after the batch that carried the text
+    return Date.now();
+}"""
+
+
+def drawn_at(page: Any, texts: Sequence[str], timeout: float = 30.0) -> float | None:
+    """Wall time (``time.time()`` clock, s) at which the page has rendered a frame after every
+    string of ``texts`` appeared in it, checked once per animation frame; None on timeout.
+
+    viser applies a websocket batch (scene and GUI messages alike) in one go, before a frame,
+    so a text the server set *after* some scene change shows that change is in that frame.
+    Measured in the page, this includes every delay of the browser (a busy main thread)."""
+    t = page.evaluate(_DRAWN_JS, [list(texts), timeout * 1e3])
+    return None if t is None else t / 1e3
 
 
 class BrowserSession:

@@ -81,7 +81,8 @@ class HexapodViewer:
         outside tools and tests; the viewer never reads it back.
     hdri : bool
         Use viser's HDRI environment lighting. Turn off on software WebGL (CI): it costs
-        5–10 s before the first frame there.
+        5–10 s before the first frame there. Off also turns off the default lights' shadows
+        (half the cost of a frame there).
     cloud_points : int
         Samples for the live workspace cloud (100k: about 15–20 ms per recompute on a loaded
         2-core machine, inside the 100 ms live budget; see docs/workspace.md).
@@ -145,6 +146,10 @@ class HexapodViewer:
             self.server.scene.configure_environment_map(hdri=None)
             self.server.scene.add_light_hemisphere("/lights/hemisphere", sky_color=(255, 255, 255),
                                                    ground_color=(120, 120, 130), intensity=2.0)
+            # Software WebGL (what --no-hdri is for) spends about half of every frame on the
+            # default lights' shadow maps: a Design drag there drew half as fast with them
+            # (benchmarks/bench_design_drag.py --browser, see docs/viewer.md).
+            self.server.scene.configure_default_lights(cast_shadow=False)
         pos, look = sm.camera_placement(geometry)
         self.server.initial_camera.position = pos
         self.server.initial_camera.look_at = look

@@ -11,8 +11,9 @@ re-render of all of them), so the worker works in two steps:
 1. *preview*: every new valid value is drawn at once, at most every
    :data:`PREVIEW_INTERVAL_S`: the hexapod's nodes are updated in place and the live cloud is
    redrawn coarsely (:meth:`~hexview.viewer.HexapodViewer.preview_geometry`), in one batch;
-2. *apply*: once no new value came for :data:`SETTLE_S` (the drag paused or ended, or it was a
-   single edit), the newest valid value is applied for real
+2. *apply*: once no new value came for the settle time (:data:`SETTLE_S`, longer when the
+   browser sends the drag's events slowly: the drag paused or ended, or it was a single
+   edit), the newest valid value is applied for real
    (:meth:`~hexview.viewer.HexapodViewer.set_geometry`), and everything follows.
 
 So a drag costs a few cheap previews and one full recompute per pause, and the last value
@@ -65,10 +66,19 @@ SLIDER_SPECS: dict[str, tuple[str, float, float, float]] = {
 #: Consecutive edits of the same control closer than this (s) are one undo step (a drag).
 MERGE_WINDOW_S = 1.0
 #: A value is applied for real once no newer one came for this long (s): a drag "pauses".
+#: The time adapts to the pace of the drag (:meth:`DesignPanel.settle_s`): a slow browser
+#: (software GL: one slider event per 0.5–0.7 s) needs a longer pause, or every event would
+#: be applied in full, which makes that browser slower still.
 SETTLE_S = 0.25
-#: At most one preview per this interval (s) goes to the browsers during a drag (a software-GL
-#: browser needs ~0.15–0.3 s to render one; more would queue up behind each other).
+SETTLE_MAX_S = 1.0
+#: Settle time = this × the drag's mean time between events (between SETTLE_S and
+#: SETTLE_MAX_S).
+SETTLE_PACE = 1.5
+#: At most one preview per this interval (s) goes to the browsers during a drag; the interval
+#: grows to the drag's pace (up to PREVIEW_INTERVAL_MAX_S): a browser that sends its events
+#: slowly is busy drawing, and more previews would queue up in it.
 PREVIEW_INTERVAL_S = 0.15
+PREVIEW_INTERVAL_MAX_S = 0.5
 JOINT_LABELS = tuple(f"B{i}" for i in range(1, 7)) + tuple(f"P{i}" for i in range(1, 7))
 
 
@@ -98,10 +108,12 @@ class DesignPanel:
         self.preview_count = 0
         self.requests = 0
         self.pauses = 0
-        """Requests that came :data:`SETTLE_S` or more after the previous one; a drag gets at
-        most ``pauses + 1`` full applies."""
+        """Requests that came the settle time (:meth:`settle_s`) or more after the previous
+        one; a drag gets at most ``pauses + 1`` full applies."""
         self._lock = threading.Condition()  # guards _pending; notified on every request
         self._pending_at = 0.0
+        self.last_request_at: float | None = None
+        self._pace: float | None = None  # mean time between the events of a drag, s
         self._stopping = False
         self._hist_lock = threading.RLock()  # GUI threads (undo/redo) and the apply worker
         self._pending: tuple[str, Any, str, str | None] | None = None
@@ -213,12 +225,31 @@ class DesignPanel:
         values = {k: float(sl.value) for k, sl in self.sliders.items()}
         return self.fit.params.replace(**values)
 
+    def settle_s(self) -> float:
+        """How long (s) no new value must come before the newest is applied in full:
+        :data:`SETTLE_PACE` × the drag's mean time between events, within [:data:`SETTLE_S`,
+        :data:`SETTLE_MAX_S`]."""
+        pace = self._pace
+        return SETTLE_S if pace is None else min(max(SETTLE_PACE * pace, SETTLE_S),
+                                                 SETTLE_MAX_S)
+
+    def preview_interval_s(self) -> float:
+        """Minimum time (s) between two previews: the drag's pace, within
+        [:data:`PREVIEW_INTERVAL_S`, :data:`PREVIEW_INTERVAL_MAX_S`]."""
+        pace = self._pace
+        return PREVIEW_INTERVAL_S if pace is None else min(max(pace, PREVIEW_INTERVAL_S),
+                                                           PREVIEW_INTERVAL_MAX_S)
+
     def _request(self, item: tuple[str, Any, str, str | None]) -> None:
         with self._lock:
             now = time.monotonic()
-            if now - self._pending_at >= SETTLE_S:
+            gap = now - self._pending_at
+            if gap >= self.settle_s():
                 self.pauses += 1
+            if gap < SETTLE_MAX_S:  # within a drag: learn its pace
+                self._pace = gap if self._pace is None else 0.5 * (self._pace + gap)
             self._pending, self._pending_at = item, now
+            self.last_request_at = time.time()
             self.requests += 1
             self._lock.notify_all()
         self._apply_worker.request()
@@ -277,19 +308,20 @@ class DesignPanel:
                 return  # only refused values since the last apply: nothing new to draw
             now = time.monotonic()
             since = now - (self.previewed_at_mono or 0.0)
-            if not shown and since >= PREVIEW_INTERVAL_S:
+            interval = self.preview_interval_s()
+            if not shown and since >= interval:
                 self._preview(valid[0], valid[2][2])
                 shown = True
-            due = last + SETTLE_S
+            due = last + self.settle_s()
             if not shown:
-                due = min(due, now + PREVIEW_INTERVAL_S - since)
+                due = min(due, now + interval - since)
             with self._lock:
                 while self._pending is None and not self._stopping and \
                         (left := due - time.monotonic()) > 0:
                     self._lock.wait(left)
                 if self._stopping:
                     return
-                if self._pending is not None or time.monotonic() < last + SETTLE_S:
+                if self._pending is not None or time.monotonic() < last + self.settle_s():
                     continue  # a newer value, or only the preview was due
             break
         self._apply_full(*valid)
