@@ -5,9 +5,12 @@
 2. Pin it as A, edit B, show the difference: the panel shows both volumes; A only + both and
    B only + both match the volumes of A and B computed separately; the scene shows A-only and
    B-only colours.
-3. Drag the radius slider over its whole range at 20 Hz for 5 s: the last value is drawn and
-   nothing is left pending (the delay is printed; it is asserted, < 1 s, only with
-   HEXVIEW_TIMED_TESTS=1 because the machine may be shared).
+3. Drag the radius slider over its whole range at 20 Hz for 5 s: the drag is coalesced (full
+   recomputes only where it paused, and for its last value), the last value is drawn, and the
+   panel ends on that geometry's limits (= ``hexview limits`` of the geometry saved from the
+   panel), with nothing left pending. The delay from the last event to the frame that shows
+   the last value is measured in the page and printed; it is asserted, < 1 s, only with
+   HEXVIEW_TIMED_TESTS=1 because the machine may be shared.
 
 With HEXVIEW_DOCS_IMAGES=1 the panel screenshots are written to docs/img/design_*.png.
 """
@@ -30,10 +33,12 @@ from browser_support import (
     ViewerProcess,
     changed_pixels,
     click_button,
+    drawn_at,
     open_viewer_page,
     require_browser,
     scene_pixels,
     set_number_box,
+    slider_number_box,
     wait_until,
 )
 
@@ -194,7 +199,7 @@ def test_base_radius_box_limits_save_and_compare(page, viewer, tmp_path):
         doc_image(page, "design_compare.png")
 
 
-def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer):
+def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer, tmp_path):
     click_button(page, "current")
     label = page.locator("label").filter(has_text=re.compile(f"^{re.escape(RADIUS)}$")).first
     root = page.locator(f'[id="{label.get_attribute("for")}"]')
@@ -223,28 +228,47 @@ def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer):
         sent += 1
         t_next += 0.05
         time.sleep(max(0.0, t_next - time.monotonic()))
-    t_last = time.time()  # the last event is sent now (mouse.move returns when it was handled)
     page.mouse.move(x0, y)
+    t_last = time.time()  # the last event is sent now (mouse.move returns when it was handled)
     drag_s = time.monotonic() - t0
     page.mouse.up()
-    final = float(page.locator(f'[id="{label.get_attribute("for")}"]').locator(
-        "xpath=..").locator("input:not([type=hidden])").first.input_value())
-    d = wait_until(lambda: (s := design(viewer))["sliders"]["base_radius"] == final
-                   and (s["params"] or {}).get("base_radius") == final
-                   and s["applied_at"] > t_last - 1.0 and s, 30, "the last value to be drawn")
-    delay = d["applied_at"] - t_last
+    final = float(slider_number_box(page, RADIUS).input_value())
+    # drawn: a frame of the page shows the last value (its preview or its full apply)
+    t_drawn = drawn_at(page, [f"base_radius={final:.10g}"], 60)
+    assert t_drawn is not None, "the last value was never drawn"
+    d = wait_until(lambda: settled(viewer, "base_radius", final), 60,
+                   "the last value to be applied and its metrics computed")
+    delay = t_drawn - t_last
     n_events = d["requests"] - start["requests"]
+    n_previews = d["preview_count"] - start["preview_count"]
     n_applied = d["applied_count"] - start["applied_count"]
+    n_pauses = d["pauses"] - start["pauses"]
     print(f"drag: {sent + 1} mouse moves in {drag_s:.2f} s, {n_events} slider events reached "
-          f"the server, {n_applied} geometries applied, last value {final} drawn "
-          f"{delay:+.3f} s after the last event")
+          f"the server, {n_previews} previewed, {n_applied} applied in full ({n_pauses} "
+          f"pauses), last value {final} drawn {delay:+.3f} s after the last event")
     assert n_events >= 2  # the drag streamed values (a loaded machine sends fewer)
-    assert n_applied <= n_events  # coalesced, never queued
+    # coalesced: a full recompute (limits, ranges, cloud, metrics) only where the drag paused,
+    # and for its last value; the other values were only previewed or dropped
+    assert 1 <= n_applied <= n_pauses + 1
+    assert n_previews <= n_events and n_applied <= n_events
+    assert d["error"] is None and d["params"]["base_radius"] == final
+    # the final state is the last value's geometry, fully recomputed: the panel's limits are
+    # what `hexview limits` gives for the geometry saved from the panel
+    path = tmp_path / "after_drag.toml"
+    save_as(page, viewer, path)
+    assert f"build_classic_6_6(base_radius={final:.10g}," in path.read_text().split("\n\n")[0]
+    ref = limits_json(path)
+
+    def limits_match():
+        shown = panel_limits(page)
+        return len(shown) == len(AXES) and all(
+            abs(shown[a][0] - ref[a]["min"]) <= 6e-5 and abs(shown[a][1] - ref[a]["max"]) <= 6e-5
+            for a in AXES)
+    wait_until(limits_match, 30, "the panel's limits to be those of the last value")
     # nothing left behind: the applied geometry stays the last value
     time.sleep(1.0)
     after = design(viewer)
     assert after["params"]["base_radius"] == final and after["requests"] == d["requests"]
-    # the scene was redrawn after the last geometry was applied
-    assert viewer.state()["frames_drawn"] > 0
+    assert after["applied_count"] == d["applied_count"]
     if os.environ.get("HEXVIEW_TIMED_TESTS"):
         assert delay < 1.0
