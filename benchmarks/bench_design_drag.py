@@ -102,7 +102,11 @@ def browser_drag(page, panel, app, seconds: float, rate: float) -> dict:
             return left + (right - left) * (t - q) / (2 * q)
         return right + (x0 - right) * min(1.0, (t - 3 * q) / q)
 
-    before = (panel.requests, panel.preview_count, panel.applied_count, panel.pauses)
+    def counts() -> tuple[int, ...]:  # (getattr: the script also runs against older viewers)
+        return tuple(getattr(panel, k, 0) for k in ("requests", "preview_count",
+                                                    "applied_count", "pauses"))
+
+    before = counts()
     page.mouse.move(x0, y)
     page.mouse.down()
     moves, t0 = [], time.monotonic()
@@ -125,9 +129,9 @@ def browser_drag(page, panel, app, seconds: float, rate: float) -> dict:
         [f"{v:.4f}" for a in AXES for v in (lim[a].min, lim[a].max)]
     t_full = drawn_at(page, texts, 60)
     app.wait_idle(60)
-    srv = {"request": panel.last_request_at, "preview": panel.previewed_at,
-           "apply": panel.applied_at}
-    after = (panel.requests, panel.preview_count, panel.applied_count, panel.pauses)
+    srv = {k: getattr(panel, a, None) for k, a in (
+        ("request", "last_request_at"), ("preview", "previewed_at"), ("apply", "applied_at"))}
+    after = counts()
     n = [b - a for a, b in zip(before, after, strict=True)]
     return {"moves": len(moves) + 1, "move_ms": 1e3 * statistics.median(moves),
             "events": n[0], "previews": n[1], "applies": n[2], "pauses": n[3], "final": final,

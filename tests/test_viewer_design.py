@@ -96,6 +96,46 @@ def test_edit_infeasible_undo_redo_and_save(app, tmp_path):
     assert back.name == "edited"
 
 
+def test_fast_edits_are_previewed_and_applied_once_per_pause(app):
+    """A burst of values (a drag) is drawn as previews; limits, cloud and metrics are
+    recomputed only where the burst paused, and always for its last value."""
+    from hexview.design import geometry_from_params
+
+    d = panel(app)
+    app.wait_idle(60)
+    p = d.params_from_sliders()
+    g0, v0 = app.geometry, app.state.snapshot().geometry_version
+    n0 = (d.requests, d.preview_count, d.applied_count, d.pauses, app.previews_drawn)
+    radii = np.linspace(90.0, 120.0, 12).round(2)
+    for r in radii:
+        d.request_params(p.replace(base_radius=float(r)), control="base_radius")
+        time.sleep(0.01)
+    # something was previewed at once, the applied state did not move until the pause
+    assert _eventually(lambda: d.preview_count > n0[1], 30)
+    preview = app.last_frame
+    app.wait_idle(60)
+    n = [b - a for a, b in zip(n0, (d.requests, d.preview_count, d.applied_count, d.pauses,
+                                    app.previews_drawn), strict=True)]
+    assert n[0] == len(radii) and 1 <= n[1] == n[4] <= len(radii)
+    assert 1 <= n[2] <= n[3] + 1 < len(radii)  # coalesced: one full apply per pause, + last
+    assert preview is not None and g0 is not app.geometry
+    g = app.geometry
+    assert g.base_radius == pytest.approx(radii[-1]) and d.history.current.params.base_radius \
+        == radii[-1]
+    # the last value ends fully recomputed: limits, scene, cloud and metrics of its geometry
+    lim = axis_limits(geometry_from_params(p.replace(base_radius=float(radii[-1]))))
+    assert all(app.state.limits[a].max == lim[a].max for a in AXES)
+    assert d.state_dict()["metrics"]["geometry_version"] == app.state.snapshot(). \
+        geometry_version > v0
+    assert app.panels["WorkspacePanel"].state_dict()["points"] == app.cloud_points or \
+        app.panels["WorkspacePanel"].cloud is not None
+    pts = np.asarray(app.panels["WorkspacePanel"]._pc.points)
+    assert len(pts) == len(app.panels["WorkspacePanel"].cloud.points)  # the full cloud again
+    np.testing.assert_allclose(np.asarray(app.scene.base_joints[0].position),
+                               g.base_joints[0] * 1e-3, atol=1e-9)
+    assert "applied:" in d.status.content and f"base_radius={radii[-1]:g}" in d.status.content
+
+
 def test_external_load_is_an_edit_and_compare_draws_the_difference(app):
     d = panel(app)
     tall = load_geometry("assets/8hex280_fitted_tall.toml")

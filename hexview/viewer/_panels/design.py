@@ -63,7 +63,8 @@ SLIDER_SPECS: dict[str, tuple[str, float, float, float]] = {
     "stroke": ("stroke ±(mm)", 0.5, 150.0, 0.01),
     "max_inclination": ("inclination limit (°)", 1.0, 89.0, 0.01),
 }
-#: Consecutive edits of the same control closer than this (s) are one undo step (a drag).
+#: An edit of the same control that comes less than this (s) after the previous one was
+#: applied is the same undo step (a drag that paused).
 MERGE_WINDOW_S = 1.0
 #: A value is applied for real once no newer one came for this long (s): a drag "pauses".
 #: The time adapts to the pace of the drag (:meth:`DesignPanel.settle_s`): a slow browser
@@ -290,11 +291,13 @@ class DesignPanel:
         valid: tuple | None = None  # (geometry, params, item) newest valid, not yet applied
         shown = False  # whether `valid` is previewed
         last = 0.0  # when the newest request came
+        first: float | None = None  # when the first one of this run came
         while True:
             with self._lock:
                 item, self._pending = self._pending, None
                 if item is not None:
                     last = self._pending_at
+                    first = last if first is None else first
             if item is not None:
                 try:
                     geom, params = self._build(item[0], item[1])
@@ -324,7 +327,7 @@ class DesignPanel:
                 if self._pending is not None or time.monotonic() < last + self.settle_s():
                     continue  # a newer value, or only the preview was due
             break
-        self._apply_full(*valid)
+        self._apply_full(*valid, first=first if first is not None else time.monotonic())
 
     def _refuse(self, exc: GeometryError) -> None:
         self._expect = None
@@ -343,8 +346,13 @@ class DesignPanel:
         self.preview_count += 1
 
     def _apply_full(self, geom: Geometry, params: ClassicParams | None,
-                    item: tuple[str, Any, str, str | None]) -> None:
+                    item: tuple[str, Any, str, str | None], first: float) -> None:
+        """Apply ``geom`` for real; ``first`` (monotonic s) is when the first edit that led
+        to it came (it merges with the previous apply of the same control if that was less
+        than :data:`MERGE_WINDOW_S` earlier)."""
         kind, _payload, how, control = item
+        # before set_geometry: its listeners wake the metrics worker, which syncs the joints
+        self._joints_dirty = True
         try:
             self._expect = geom
             self.app.set_geometry(geom)
@@ -353,20 +361,18 @@ class DesignPanel:
             return
         with self._hist_lock:
             if kind != "history":
-                now = time.monotonic()
                 merge = control is not None and self._last_edit[0] == control and \
-                    now - self._last_edit[1] < MERGE_WINDOW_S
+                    first - self._last_edit[1] < MERGE_WINDOW_S
                 if merge and self.history.can_undo:
                     self.history.undo()  # replace the drag's previous step: one undo per drag
                 self.history.push(Entry(geom, how, params))
-                self._last_edit = (control, now)
+                self._last_edit = (control, time.monotonic())
             else:
                 self._last_edit = (None, 0.0)
         self.fit = params_from_geometry(geom)
         # sliders follow undo/redo and joint edits; the joint table and the fit text follow in
         # the metrics worker (coalesced further: a drag does not re-render them 20 times a s)
         self._sync(geom, sliders=kind != "params", joints=False)
-        self._joints_dirty = True
         if self.error is None:  # else the refusal stays shown, with this (its last valid) one
             self.status.content = f"applied: {how.splitlines()[0]}"
         self._buttons()

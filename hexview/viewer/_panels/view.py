@@ -124,6 +124,7 @@ class ViewPanel:
         self._recut = LatestWorker(self._draw_cut, name="hexview-cut")
         app.on_frame(self._on_frame)
         app.on_geometry(lambda _s: self._on_geometry())
+        app.on_geometry_preview(lambda _g, _s: self._on_preview())
         app.server.on_client_connect(self._on_connect)
         if self._ws is not None:
             self._ws.on_cloud(lambda _p: self._on_cloud())
@@ -289,6 +290,11 @@ class ViewPanel:
             h.remove()
         self._outlines = []
         self.set_machine_style(self.machine_style)
+
+    def _on_preview(self) -> None:
+        # a previewed geometry (Design drag): the outline legs follow it like the solid ones
+        if self.machine_style == "outline" and self.app.last_frame is not None:
+            self._on_frame(self.app.last_frame, None)
 
     def _on_frame(self, frame: Any, _snap: Any) -> None:
         if self.machine_style == "outline":
