@@ -74,12 +74,14 @@ SETTLE_S = 0.25
 SETTLE_MAX_S = 1.0
 #: Settle time = this × the drag's mean time between events (between SETTLE_S and
 #: SETTLE_MAX_S).
-SETTLE_PACE = 1.5
+SETTLE_PACE = 3.0
 #: At most one preview per this interval (s) goes to the browsers during a drag; the interval
-#: grows to the drag's pace (up to PREVIEW_INTERVAL_MAX_S): a browser that sends its events
-#: slowly is busy drawing, and more previews would queue up in it.
+#: grows to PREVIEW_PACE × the drag's pace (up to PREVIEW_INTERVAL_MAX_S): a browser that
+#: sends its events slowly is busy drawing, and previews as fast as its events would keep it
+#: saturated (and queue up in it).
 PREVIEW_INTERVAL_S = 0.15
-PREVIEW_INTERVAL_MAX_S = 0.5
+PREVIEW_INTERVAL_MAX_S = 0.8
+PREVIEW_PACE = 1.5
 JOINT_LABELS = tuple(f"B{i}" for i in range(1, 7)) + tuple(f"P{i}" for i in range(1, 7))
 
 
@@ -235,11 +237,11 @@ class DesignPanel:
                                                  SETTLE_MAX_S)
 
     def preview_interval_s(self) -> float:
-        """Minimum time (s) between two previews: the drag's pace, within
-        [:data:`PREVIEW_INTERVAL_S`, :data:`PREVIEW_INTERVAL_MAX_S`]."""
+        """Minimum time (s) between two previews: :data:`PREVIEW_PACE` × the drag's pace,
+        within [:data:`PREVIEW_INTERVAL_S`, :data:`PREVIEW_INTERVAL_MAX_S`]."""
         pace = self._pace
-        return PREVIEW_INTERVAL_S if pace is None else min(max(pace, PREVIEW_INTERVAL_S),
-                                                           PREVIEW_INTERVAL_MAX_S)
+        return PREVIEW_INTERVAL_S if pace is None else min(
+            max(PREVIEW_PACE * pace, PREVIEW_INTERVAL_S), PREVIEW_INTERVAL_MAX_S)
 
     def _request(self, item: tuple[str, Any, str, str | None]) -> None:
         with self._lock:
