@@ -3,9 +3,22 @@ its limits, volume and condition-number range follow, undo/redo, save, and compa
 pinned geometry (:mod:`hexview.viewer._panels.design_compare`).
 
 Edits never block the GUI thread: a slider or box only stores the newest request and wakes a
-:class:`~hexview.viewer._worker.LatestWorker`, which builds, validates and applies the newest
-one (so a drag is coalesced like pose changes). A request that makes home infeasible or
-singular is reported in words and the last valid geometry stays drawn. The metrics (volume,
+:class:`~hexview.viewer._worker.LatestWorker`, which builds and validates the newest one (so a
+drag is coalesced like pose changes). Applying a geometry is expensive (limits, pose-slider
+ranges, the live cloud, projections, volume and condition numbers, and in the browser a
+re-render of all of them), so the worker works in two steps:
+
+1. *preview*: every new valid value is drawn at once, at most every
+   :data:`PREVIEW_INTERVAL_S`: the hexapod's nodes are updated in place and the live cloud is
+   redrawn coarsely (:meth:`~hexview.viewer.HexapodViewer.preview_geometry`), in one batch;
+2. *apply*: once no new value came for the settle time (:data:`SETTLE_S`, longer when the
+   browser sends the drag's events slowly: the drag paused or ended, or it was a single
+   edit), the newest valid value is applied for real
+   (:meth:`~hexview.viewer.HexapodViewer.set_geometry`), and everything follows.
+
+So a drag costs a few cheap previews and one full recompute per pause, and the last value
+always ends fully applied. A request that makes home infeasible or singular is reported in
+words and the last valid geometry stays drawn (and is the one applied). The metrics (volume,
 condition numbers, compare) run in a second worker, so they never delay the scene.
 """
 
@@ -50,8 +63,25 @@ SLIDER_SPECS: dict[str, tuple[str, float, float, float]] = {
     "stroke": ("stroke ±(mm)", 0.5, 150.0, 0.01),
     "max_inclination": ("inclination limit (°)", 1.0, 89.0, 0.01),
 }
-#: Consecutive edits of the same control closer than this (s) are one undo step (a drag).
+#: An edit of the same control that comes less than this (s) after the previous one was
+#: applied is the same undo step (a drag that paused).
 MERGE_WINDOW_S = 1.0
+#: A value is applied for real once no newer one came for this long (s): a drag "pauses".
+#: The time adapts to the pace of the drag (:meth:`DesignPanel.settle_s`): a slow browser
+#: (software GL: one slider event per 0.5–0.7 s) needs a longer pause, or every event would
+#: be applied in full, which makes that browser slower still.
+SETTLE_S = 0.25
+SETTLE_MAX_S = 1.0
+#: Settle time = this × the drag's mean time between events (between SETTLE_S and
+#: SETTLE_MAX_S).
+SETTLE_PACE = 3.0
+#: At most one preview per this interval (s) goes to the browsers during a drag; the interval
+#: grows to PREVIEW_PACE × the drag's pace (up to PREVIEW_INTERVAL_MAX_S): a browser that
+#: sends its events slowly is busy drawing, and previews as fast as its events would keep it
+#: saturated (and queue up in it).
+PREVIEW_INTERVAL_S = 0.15
+PREVIEW_INTERVAL_MAX_S = 0.8
+PREVIEW_PACE = 1.5
 JOINT_LABELS = tuple(f"B{i}" for i in range(1, 7)) + tuple(f"P{i}" for i in range(1, 7))
 
 
@@ -75,8 +105,19 @@ class DesignPanel:
         self.saved: str | None = None
         self.applied_at: float | None = None
         self.applied_count = 0
+        """Full applies (each recomputes limits, ranges, cloud and metrics)."""
+        self.previewed_at: float | None = None
+        self.previewed_at_mono: float | None = None
+        self.preview_count = 0
         self.requests = 0
-        self._lock = threading.Lock()
+        self.pauses = 0
+        """Requests that came the settle time (:meth:`settle_s`) or more after the previous
+        one; a drag gets at most ``pauses + 1`` full applies."""
+        self._lock = threading.Condition()  # guards _pending; notified on every request
+        self._pending_at = 0.0
+        self.last_request_at: float | None = None
+        self._pace: float | None = None  # mean time between the events of a drag, s
+        self._stopping = False
         self._hist_lock = threading.RLock()  # GUI threads (undo/redo) and the apply worker
         self._pending: tuple[str, Any, str, str | None] | None = None
         self._expect: Geometry | None = None  # the geometry we are applying (skip its echo)
@@ -141,6 +182,9 @@ class DesignPanel:
         return self._metrics_worker.wait_idle(max(deadline - time.monotonic(), 0.0)) and ok
 
     def stop(self) -> None:
+        with self._lock:
+            self._stopping = True
+            self._lock.notify_all()
         self._apply_worker.stop()
         self._metrics_worker.stop()
 
@@ -184,10 +228,33 @@ class DesignPanel:
         values = {k: float(sl.value) for k, sl in self.sliders.items()}
         return self.fit.params.replace(**values)
 
+    def settle_s(self) -> float:
+        """How long (s) no new value must come before the newest is applied in full:
+        :data:`SETTLE_PACE` × the drag's mean time between events, within [:data:`SETTLE_S`,
+        :data:`SETTLE_MAX_S`]."""
+        pace = self._pace
+        return SETTLE_S if pace is None else min(max(SETTLE_PACE * pace, SETTLE_S),
+                                                 SETTLE_MAX_S)
+
+    def preview_interval_s(self) -> float:
+        """Minimum time (s) between two previews: :data:`PREVIEW_PACE` × the drag's pace,
+        within [:data:`PREVIEW_INTERVAL_S`, :data:`PREVIEW_INTERVAL_MAX_S`]."""
+        pace = self._pace
+        return PREVIEW_INTERVAL_S if pace is None else min(
+            max(PREVIEW_PACE * pace, PREVIEW_INTERVAL_S), PREVIEW_INTERVAL_MAX_S)
+
     def _request(self, item: tuple[str, Any, str, str | None]) -> None:
         with self._lock:
-            self._pending = item
+            now = time.monotonic()
+            gap = now - self._pending_at
+            if gap >= self.settle_s():
+                self.pauses += 1
+            if gap < SETTLE_MAX_S:  # within a drag: learn its pace
+                self._pace = gap if self._pace is None else 0.5 * (self._pace + gap)
+            self._pending, self._pending_at = item, now
+            self.last_request_at = time.time()
             self.requests += 1
+            self._lock.notify_all()
         self._apply_worker.request()
 
     def request_params(self, params: ClassicParams, control: str | None = None) -> None:
@@ -222,41 +289,94 @@ class DesignPanel:
         return payload, None
 
     def _apply(self) -> None:
-        with self._lock:
-            item, self._pending = self._pending, None
-        if item is None:
-            return
-        kind, payload, how, control = item
+        """The worker job: preview new values, apply the newest valid one once they stop."""
+        valid: tuple | None = None  # (geometry, params, item) newest valid, not yet applied
+        shown = False  # whether `valid` is previewed
+        last = 0.0  # when the newest request came
+        first: float | None = None  # when the first one of this run came
+        while True:
+            with self._lock:
+                item, self._pending = self._pending, None
+                if item is not None:
+                    last = self._pending_at
+                    first = last if first is None else first
+            if item is not None:
+                try:
+                    geom, params = self._build(item[0], item[1])
+                except GeometryError as exc:
+                    self._refuse(exc)
+                else:
+                    valid, shown, self.error = (geom, params, item), False, None
+                    if item[0] == "history":  # undo/redo: a click, nothing to coalesce
+                        break
+            if valid is None:
+                return  # only refused values since the last apply: nothing new to draw
+            now = time.monotonic()
+            since = now - (self.previewed_at_mono or 0.0)
+            interval = self.preview_interval_s()
+            if not shown and since >= interval:
+                self._preview(valid[0], valid[2][2])
+                shown = True
+            due = last + self.settle_s()
+            if not shown:
+                due = min(due, now + interval - since)
+            with self._lock:
+                while self._pending is None and not self._stopping and \
+                        (left := due - time.monotonic()) > 0:
+                    self._lock.wait(left)
+                if self._stopping:
+                    return
+                if self._pending is not None or time.monotonic() < last + self.settle_s():
+                    continue  # a newer value, or only the preview was due
+            break
+        self._apply_full(*valid, first=first if first is not None else time.monotonic())
+
+    def _refuse(self, exc: GeometryError) -> None:
+        self._expect = None
+        self.error = str(exc)
+        last = self.app.geometry.name
+        self.status.content = (f"**Not applied:** {self._plain(str(exc)).rstrip('.')}. "
+                               f"Still showing the last valid geometry (**{last}**).")
+        self.app.write_state()
+
+    def _preview(self, geom: Geometry, how: str) -> None:
+        with self.app.server.atomic():  # the hexapod, the coarse cloud and the words together
+            self.app.preview_geometry(geom)
+            self.status.content = (f"previewing: {how.splitlines()[0]}; limits, cloud, volume "
+                                   "and condition numbers follow when you pause")
+        self.previewed_at, self.previewed_at_mono = time.time(), time.monotonic()
+        self.preview_count += 1
+
+    def _apply_full(self, geom: Geometry, params: ClassicParams | None,
+                    item: tuple[str, Any, str, str | None], first: float) -> None:
+        """Apply ``geom`` for real; ``first`` (monotonic s) is when the first edit that led
+        to it came (it merges with the previous apply of the same control if that was less
+        than :data:`MERGE_WINDOW_S` earlier)."""
+        kind, _payload, how, control = item
+        # before set_geometry: its listeners wake the metrics worker, which syncs the joints
+        self._joints_dirty = True
         try:
-            geom, params = self._build(kind, payload)
             self._expect = geom
             self.app.set_geometry(geom)
         except GeometryError as exc:
-            self._expect = None
-            self.error = str(exc)
-            last = self.app.geometry.name
-            self.status.content = (f"**Not applied:** {self._plain(str(exc)).rstrip('.')}. "
-                                   f"Still showing the last valid geometry (**{last}**).")
-            self.app.write_state()
+            self._refuse(exc)
             return
-        self.error = None
         with self._hist_lock:
             if kind != "history":
-                now = time.monotonic()
                 merge = control is not None and self._last_edit[0] == control and \
-                    now - self._last_edit[1] < MERGE_WINDOW_S
+                    first - self._last_edit[1] < MERGE_WINDOW_S
                 if merge and self.history.can_undo:
                     self.history.undo()  # replace the drag's previous step: one undo per drag
                 self.history.push(Entry(geom, how, params))
-                self._last_edit = (control, now)
+                self._last_edit = (control, time.monotonic())
             else:
                 self._last_edit = (None, 0.0)
         self.fit = params_from_geometry(geom)
         # sliders follow undo/redo and joint edits; the joint table and the fit text follow in
         # the metrics worker (coalesced further: a drag does not re-render them 20 times a s)
         self._sync(geom, sliders=kind != "params", joints=False)
-        self._joints_dirty = True
-        self.status.content = f"applied: {how.splitlines()[0]}"
+        if self.error is None:  # else the refusal stays shown, with this (its last valid) one
+            self.status.content = f"applied: {how.splitlines()[0]}"
         self._buttons()
         self.applied_at = time.time()
         self.applied_count += 1
@@ -375,6 +495,9 @@ class DesignPanel:
             "requests": self.requests,
             "applied_count": self.applied_count,
             "applied_at": self.applied_at,
+            "preview_count": self.preview_count,
+            "previewed_at": self.previewed_at,
+            "pauses": self.pauses,
             "history": {"edits": self.history.edits, "can_undo": self.history.can_undo,
                         "can_redo": self.history.can_redo},
             "saved": self.saved,
