@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+from hexview.diagnose._long import LongSettings, Progress, diagnose_long, is_long
 from hexview.diagnose.effects import EFFECTS, limits_geometry
 from hexview.diagnose.noise import detect_quantum
 from hexview.diagnose.result import Diagnosis, Finding
 from hexview.geometry import Geometry, default_geometry, load_geometry
 from hexview.kinematics import leg_lengths
-from hexview.recording import Recording, read_recording
+from hexview.recording import MEAS_LEGS, Recording, read_recording, recording_info
 
 __all__ = ["DiagnoseError", "check_controller_model", "diagnose"]
 
@@ -32,25 +33,40 @@ def _geometry(rec: Recording, geometry: Geometry | str | Path | None) -> Geometr
     return default_geometry()
 
 
+def c0_tolerance(tol_mm: float, step: float) -> float:
+    """The C0 tolerance: a recorder that writes cmd_L rounded (fixed decimals, controller
+    units) leaves a rounding residual of up to half its step, which is not a kinematic-model
+    mismatch."""
+    return max(tol_mm, 0.5 * step * (1 + 1e-6) + 1e-9 if step > 0 else tol_mm)
+
+
 def check_controller_model(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.ndarray,
                            tol_mm: float = 1e-6) -> tuple[Finding | None, dict]:
     """Channel C0: commanded legs vs IK(nominal, commanded pose). Noise-free, so any structure
     above ``tol_mm`` is a controller-model mismatch; a pivot offset is fitted exactly."""
     r0 = cmd_legs - leg_lengths(geom, cmd_pose)
-    # a recorder that writes cmd_L rounded (fixed decimals, controller units) leaves a rounding
-    # residual of up to half its step: that is not a kinematic-model mismatch
     step = detect_quantum(cmd_legs, (1e-7, 1e-6, 1e-5, 1e-4, 1e-3))
-    tol_mm = max(tol_mm, 0.5 * step * (1 + 1e-6) + 1e-9 if step > 0 else tol_mm)
+    tol_mm = c0_tolerance(tol_mm, step)
     info = {"max_abs_mm": float(np.max(np.abs(r0))) if r0.size else 0.0, "tol_mm": tol_mm,
             "cmd_L_step_mm": step}
     if info["max_abs_mm"] <= tol_mm:
         return None, info
+    return c0_finding(geom, cmd_pose, cmd_legs, info, tol_mm)
 
+
+def c0_finding(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.ndarray, info: dict,
+               tol_mm: float, n_total: int | None = None) -> tuple[Finding | None, dict]:
+    """The pivot-offset fit of C0 on these rows. ``n_total`` (values): when the rows are an
+    evenly spaced subsample of a long recording, the ΔBIC and the uncertainties are scaled to
+    the whole recording's count (the residual is noise-free, so a subsample fits the same
+    offset)."""
     def resid(d: np.ndarray) -> np.ndarray:
         g = limits_geometry(geom, "pivot_offset", dict(zip(("dx_mm", "dy_mm", "dz_mm"), d,
                                                                strict=True)))
         return (cmd_legs - leg_lengths(g, cmd_pose)).ravel()
 
+    r0 = resid(np.zeros(3)) if n_total is not None else \
+        cmd_legs - leg_lengths(geom, cmd_pose)
     res = least_squares(resid, np.zeros(3), x_scale=10.0)
     after = float(np.max(np.abs(res.fun)))
     info["max_abs_after_pivot_fit_mm"] = after
@@ -60,9 +76,11 @@ def check_controller_model(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.nd
     jac = res.jac
     dof = max(1, jac.shape[0] - 3)
     cov = np.linalg.pinv(jac.T @ jac) * max(2 * res.cost / dof, 1e-30)
+    if n_total is not None:
+        cov = cov * (r0.size / n_total)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     keys = ("dx_mm", "dy_mm", "dz_mm")
-    n = r0.size
+    n = r0.size if n_total is None else n_total
     rss0 = float(np.sum(r0 ** 2))
     dbic = n * np.log(max(2 * res.cost, 1e-300) / max(rss0, 1e-300)) + 3 * np.log(n)
     f = Finding("pivot_offset", dict(zip(keys, map(float, res.x), strict=True)),
@@ -74,7 +92,8 @@ def check_controller_model(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.nd
 
 
 def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path | None = None,
-             *, margin: float | None = None) -> Diagnosis:
+             *, margin: float | None = None, long: LongSettings | None = None,
+             progress: Progress | None = None) -> Diagnosis:
     """Compare a recording with the nominal model and explain what is left.
 
     Channels, not kinds, decide what is analysed (DESIGN.md §4): the commanded legs (cmd_L vs
@@ -94,6 +113,13 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
         Nominal geometry; default: the recording's ``geometry`` metadata, else the bundled one.
     margin : float, optional
         ΔBIC an effect must beat (default 10 for tracking/survey, 6 for limits).
+    long : LongSettings, optional
+        When a time-series recording given as a path has more rows than
+        ``long.long_rows`` (default :data:`hexview.diagnose._long.LONG_ROWS`), it is diagnosed
+        in bounded memory, chunk by chunk (:mod:`hexview.diagnose._long`, docs/diagnosis.md
+        "Long recordings").
+    progress : callable, optional
+        ``progress(step, done, total)`` after each chunk of the long path's passes.
 
     Returns
     -------
@@ -101,6 +127,19 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
         ``.to_json()`` gives the DESIGN.md §4 object; ``.save_effects(path)`` the augmented
         model.
     """
+    if not isinstance(recording, Recording):
+        long = long or LongSettings()
+        path = Path(recording)
+        if is_long(path, long.long_rows):
+            metadata, columns, _ = recording_info(path)
+            head = Recording(metadata=metadata, columns=columns, data={}, path=path)
+            if head.kind in ("tracking", "trajectory"):
+                if not all(c in columns for c in MEAS_LEGS):
+                    raise DiagnoseError(f"{path.name}: a {head.kind} recording needs "
+                                        "meas_L1..meas_L6 columns")
+                parts, extra, notes = diagnose_long(path, _geometry(head, geometry), head,
+                                                    margin, long, progress)
+                return _assemble(path.name, head.kind, parts, extra, notes)
     rec = recording if isinstance(recording, Recording) else read_recording(recording)
     geom = _geometry(rec, geometry)
     kind = rec.kind

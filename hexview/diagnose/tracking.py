@@ -76,19 +76,21 @@ def servo_baselines(cmd_legs: np.ndarray, rate_hz: float) -> dict[str, np.ndarra
     return out
 
 
-def _profiled_lag_rss(r: np.ndarray, u: np.ndarray, sig: np.ndarray, dt: float
-                      ) -> tuple[float, float]:
+def _profiled_lag_rss(r: np.ndarray, u: np.ndarray, sig: np.ndarray, dt: float,
+                      valid: np.ndarray | None = None) -> tuple[float, float]:
     """Whitened RSS of ``r`` after the best non-negative ramp lag ``−tau·v`` (one shared tau),
-    and that tau."""
+    and that tau (over the ``valid`` rows only, when given)."""
     v = np.gradient(u, dt, axis=0) / sig
     rw = r / sig
+    if valid is not None:
+        v, rw = v[valid], rw[valid]
     den = float(np.sum(v * v))
     tau = max(0.0, -float(np.sum(rw * v)) / den) if den > 0 else 0.0
     return float(np.sum((rw + tau * v) ** 2)), tau
 
 
-def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig: np.ndarray
-                    ) -> tuple[str, dict[str, np.ndarray], dict]:
+def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig: np.ndarray,
+                    valid: np.ndarray | None = None) -> tuple[str, dict[str, np.ndarray], dict]:
     """Pick the servo baseline by likelihood under the white-noise model ``sig`` (per leg).
 
     Every baseline has zero parameters, so BIC and likelihood rank them alike. Each is scored
@@ -96,17 +98,19 @@ def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig:
     nominal loop's one-tick delay is itself a lag of ``dt``: without profiling, a recording with
     a real lag of a few ticks would be pulled to the baseline that already lags. Returns the
     name, all baselines, and the evidence (the ΔBIC of each baseline against the chosen one,
-    also divided by the autocorrelation inflation of the chosen residual).
+    also divided by the autocorrelation inflation of the chosen residual). ``valid`` (n,)
+    bool: the rows scored (the others only carry the responses' state, e.g. lead-ins).
     """
     bases = servo_baselines(cmd_legs, 1.0 / dt)
     scores = {}
     taus = {}
     for name, u in bases.items():
-        scores[name], taus[name] = _profiled_lag_rss(meas_legs - u, u, sig, dt)
+        scores[name], taus[name] = _profiled_lag_rss(meas_legs - u, u, sig, dt, valid)
     best = min(scores, key=scores.get)
     rb = meas_legs - bases[best]
     vb = np.gradient(bases[best], dt, axis=0)
-    infl = autocorr_inflation((rb + taus[best] * vb) / sig)
+    zb = (rb + taus[best] * vb) / sig
+    infl = autocorr_inflation(zb if valid is None else zb[valid])
     ev = {"chosen": best, "candidates": list(bases),
           "delta_bic": {k: v - scores[best] for k, v in scores.items()},
           "delta_bic_autocorr_corrected": {k: (v - scores[best]) / infl
@@ -365,7 +369,9 @@ def _bic(rss: float, k: int, n: int, infl: float) -> float:
 def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.ndarray,
                             rate_hz: float | None = None, margin: float = 10.0,
                             min_gain: float = 0.01, max_terms: int = 6, folds: int = 5,
-                            screen: int = 3, signature: bool = True) -> dict:
+                            screen: int = 3, signature: bool = True,
+                            quantum: float | None = None, valid: np.ndarray | None = None,
+                            fold_edges: np.ndarray | None = None) -> dict:
     """Diagnose the encoder channel of a time series. Returns the pieces of a
     :class:`Diagnosis` as a dict.
 
@@ -376,6 +382,14 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     :mod:`hexview.diagnose.honesty`. Each round, all candidates are scored from a linearised
     start and only the best ``screen`` are fitted fully. What is left above the noise goes to
     the signature search (:mod:`hexview.diagnose.signature`).
+
+    ``quantum`` (mm) is the encoder step if known (default: detected from ``meas_legs``).
+    ``valid`` (n,) bool marks the rows that are data; the others (lead-ins of concatenated
+    windows, :mod:`hexview.diagnose._long`) only carry the filters' and the loop's state: they
+    are simulated but enter no fit and no statistic, and the signature search is not run.
+    ``fold_edges`` (folds + 1 row indices) replace the equal time blocks of the
+    cross-validation. The result's ``_state`` holds the fitted models for a pass over a whole
+    recording.
     """
     t = np.asarray(t, float)
     # one row per controller tick: the sample spacing is the data; the metadata rate only has
@@ -393,29 +407,34 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         raise ValueError("tracking recording: no usable sample times and no rate_hz")
     meas_legs = np.asarray(meas_legs, float)
     cmd_legs = np.asarray(cmd_legs, float)
-    q = detect_quantum(meas_legs)
+    q = detect_quantum(meas_legs) if quantum is None else float(quantum)
+    vmask = None if valid is None else np.asarray(valid, bool)
+    def data(a: np.ndarray) -> np.ndarray:
+        return a if vmask is None else a[vmask]
+
     # the noise floor from second differences hardly depends on the baseline (both are smooth)
-    sig0, _ = white_noise_sigma(meas_legs - cmd_legs, q)
-    baseline, bases, base_ev = select_baseline(cmd_legs, meas_legs, dt, sig0)
+    sig0, _ = white_noise_sigma(data(meas_legs - cmd_legs), q)
+    baseline, bases, base_ev = select_baseline(cmd_legs, meas_legs, dt, sig0, vmask)
     u = bases[baseline]
     servo_src = BASELINE_WORDS[baseline]
     r = meas_legs - u
-    sig, sig_info = white_noise_sigma(r, q)
-    sig_t, rest_info = _rest_noise(r, cmd_legs, sig, q, dt)
+    sig, sig_info = white_noise_sigma(data(r), q)
+    sig_t, rest_info = _rest_noise(r, cmd_legs, sig, q, dt, valid=vmask)
     sig_info.update(rest_info)
-    n = r.size
+    n = data(r).size
     servo = None
     if baseline == "hexview_nominal":
         from hexview.sim import ServoParams
 
         servo = ServoParams(rate_hz=1.0 / dt)
-    fitter = _Fitter(u, r, sig_t, dt, cmd=cmd_legs if servo is not None else None,
+    fitter = _Fitter(u, r, sig_t, dt, mask=vmask, cmd=cmd_legs if servo is not None else None,
                      servo=servo)
     z0 = r / sig_t
-    infl0 = autocorr_inflation(z0)
+    z0d = data(z0)
+    infl0 = autocorr_inflation(z0d)
     noise = {"sigma_mm": sig.tolist(), "quantum_mm": q, **sig_info,
              "lag1_autocorrelation_baseline": float(np.mean(
-                 [np.corrcoef(z0[1:, i], z0[:-1, i])[0, 1] for i in range(6)])),
+                 [np.corrcoef(z0d[1:, i], z0d[:-1, i])[0, 1] for i in range(6)])),
              "inflation_baseline": infl0, "nominal_servo": servo_src, "servo_baseline": baseline,
              "servo_baseline_evidence": base_ev, "sample_time_s": dt,
              **({"rate_note": rate_note} if rate_note else {})}
@@ -471,33 +490,38 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         rss_cur = fitter.rss(model)
 
     # -- blocked cross-validation and the held-out materiality rule ----------------------
-    edges = np.linspace(0, len(t), folds + 1).astype(int)
+    edges = (np.linspace(0, len(t), folds + 1).astype(int) if fold_edges is None
+             else np.asarray(fold_edges, int))
     dropped: dict[str, str] = {}
     # the gate looks at the samples in motion: at rest the dead-band σ is deliberately
     # conservative, which would pull the excess of the whole channel below zero
     moving = ~(sig_t > sig[None, :])
-    gate_ex = excess_z(z0[moving], infl0) if moving.any() else excess_z(z0, infl0)
+    if vmask is not None:
+        moving &= vmask[:, None]
+    gate_ex = excess_z(z0[moving], infl0) if moving.any() else excess_z(z0d, infl0)
     if terms and gate_ex < CHANNEL_GATE:
         dropped = {k: f"the channel's excess in motion ({gate_ex:.2g} σ) is below "
                       f"{CHANNEL_GATE:g} σ" for k in terms}
         terms, model, delta = [], TrackingModel(), {}
+    # the folds' edges among the data rows (the same as ``edges`` without lead-ins)
+    edges_d = edges if vmask is None else np.r_[0, np.cumsum(vmask)][edges]
     for _ in range(len(terms) + 1):
         cv_models = []
         for k in range(folds):
-            mask = np.ones(len(t), bool)
+            mask = np.ones(len(t), bool) if vmask is None else vmask.copy()
             mask[edges[k]:edges[k + 1]] = False
             if terms:
                 cv_models.append(_Fitter(u, r, sig_t, dt, mask, fitter.cmd, fitter.servo)
                                  .fit(model, terms))
             else:
                 cv_models.append(model)
-        held_z = _heldout_z(fitter, cv_models, edges)
+        held_z = data(_heldout_z(fitter, cv_models, edges))
         held_all = float(np.sum(held_z ** 2))
         infl_h = autocorr_inflation(held_z)
         worst = None
         for term in terms:
-            g_h = _robust_gain(_heldout_z(fitter, [_without(m_, term) for m_ in cv_models],
-                                          edges), held_z, edges)
+            g_h = _robust_gain(data(_heldout_z(fitter, [_without(m_, term) for m_ in cv_models],
+                                               edges)), held_z, edges_d)
             ok, share = material(g_h, held_all - n, infl_h, margin)
             why = None
             if not ok:
@@ -520,13 +544,22 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         held_pred[sl] = fitter.predicted(fm, list(range(6)))[sl]
     after = r - pred_all
     held_after = r - held_pred
+    v = np.gradient(u, dt, axis=0)
+    state = {"model": model, "cv_models": cv_models, "terms": list(terms), "baseline": baseline,
+             "servo": servo, "sigma_mm": sig, "sigma_at_rest_mm": rest_info["sigma_at_rest_mm"],
+             "quantum_mm": q, "dt": dt, "folds": folds, "margin": margin}
+    if vmask is not None:  # from here on, statistics of the data rows only
+        t, r, after, held_after, u, v, sig_t, z0 = (
+            a[vmask] for a in (t, r, after, held_after, u, v, sig_t, z0))
+        edges = edges_d
     held_before = r
 
     # -- signature search on what is left -----------------------------------------------
     z_after = after / sig_t
     infl_left = autocorr_inflation(z_after)
     unmodelled = []
-    if signature and excess_z(z_after, infl_left) > 5.0 and np.mean(z_after ** 2) > 1.02:
+    if (signature and vmask is None and excess_z(z_after, infl_left) > 5.0
+            and np.mean(z_after ** 2) > 1.02):
         from hexview.diagnose.signature import prediction_mm, search, tracking_candidates
 
         cands = tracking_candidates(t, fitter.baseline(model.gains), dt)
@@ -574,7 +607,7 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
                 {f"L{i}": unc.get(f"{prefix}L{i}", [np.nan])[0] for i in legs}, legs, [],
                 EFFECTS[name].explanation, float(sum(delta[x] for x in sel)),
                 {**enc, "delta_bic_per_leg": {f"L{x[-1]}": delta[x] for x in sel}}))
-    from hexview.diagnose.external import _label, _unmodelled_finding
+    from hexview.diagnose.external import _unmodelled_finding
 
     for tm in unmodelled:
         findings.append(_unmodelled_finding(tm, "encoders"))
@@ -595,7 +628,6 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     detected = bool(findings) or bool(flagged)
     cols = [i - 1 for i in legs_out] or list(range(6))
     windows = excess_windows(t, z0[:, cols], max(20, len(t) // 100), 5.0) if detected else []
-    v = np.gradient(u, dt, axis=0)
     directions = {}
     for i in legs_out:
         up, dn = v[:, i - 1] > 0, v[:, i - 1] < 0
@@ -620,17 +652,9 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     else:
         how = "the only baseline available"
     base_words = f"Servo baseline: {servo_src} ({how})."
-    if not detected:
-        summary = (f"The measured legs match the nominal servo model within the noise floor "
-                   f"(σ ≈ {1e6 * np.mean(sig):.0f} nm per leg, encoder step {q * 1e6:.0f} nm); "
-                   "no effect is needed.")
-    else:
-        names = ", ".join(_label(f) for f in findings)
-        remainder = _remainder_words(left_ex, t, z1, legs_out)
-        summary = (f"Following error above the noise floor on {', '.join(channels)} "
-                   f"(RMS {rms_b * 1e6:.1f} nm vs σ ≈ {1e6 * np.mean(sig):.1f} nm, "
-                   f"{total_ex:.1f} σ); {verdict(frac, names, remainder)}; RMS after "
-                   f"{rms_a * 1e6:.1f} nm.")
+    remainder = _remainder_words(left_ex, t, z1, legs_out) if detected else ""
+    summary = _summary_text(detected, channels, rms_b, rms_a, sig, q, total_ex, frac, findings,
+                            remainder)
     summary = f"{summary} {base_words}"
     mismatch = {"detected": detected, "channels": channels, "legs": legs_out,
                 "time_windows": windows, "summary": summary,
@@ -662,26 +686,26 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
                            "sigma": sig, "windows": windows, "channels": list(LEGS),
                            "units": "mm"},
                 stats={"n_obs": n, "inflation": infl0, "explained_fraction": frac,
-                       "excess_sigma": total_ex, "excess_sigma_after": left_ex})
+                       "excess_sigma": total_ex, "excess_sigma_after": left_ex},
+                _state={**state, "dropped": dropped, "delta": delta, "ranking": ranking,
+                        "base_words": base_words})
 
 
 def _rest_noise(r: np.ndarray, cmd: np.ndarray, sig: np.ndarray, q: float, dt: float,
-                hold_s: float = 0.05) -> tuple[np.ndarray, dict]:
+                hold_s: float = 0.05, valid: np.ndarray | None = None
+                ) -> tuple[np.ndarray, dict]:
     """Per-sample noise σ (n, 6). A loop that closes on a quantised encoder comes to rest
     anywhere within about one count of its target (its integrator acts only on a nonzero
     quantised error), so at rest the residual against the unquantised nominal response is a
     slowly varying dead-band error of up to ±q, not white noise of q/√12. Where a leg's
     command has not changed for ``hold_s``, σ is that of a uniform error on ±q, q/√3 (or
-    the rest samples' own first-difference noise if larger)."""
-    n = r.shape[0]
+    the rest samples' own first-difference noise if larger). Only the ``valid`` rows (all by
+    default) are used to estimate it."""
     sig_t = np.broadcast_to(sig, r.shape).copy()
-    moving = np.vstack([np.zeros((1, 6), bool), np.abs(np.diff(cmd, axis=0)) > 0])
-    w = max(1, int(round(hold_s / dt)))
-    # rest: no command change within the last w ticks
-    csum = np.cumsum(np.vstack([np.zeros((1, 6)), moving.astype(float)]), axis=0)
-    recent = csum[1:] - csum[np.maximum(np.arange(1, n + 1) - w, 0)]
-    rest = recent == 0
-    info = {"sigma_at_rest_mm": [None] * 6, "rest_fraction": rest.mean(axis=0).tolist()}
+    rest_all = rest_mask(cmd, dt, hold_s)
+    rest = rest_all if valid is None else rest_all & valid[:, None]
+    frac = rest.mean(axis=0) if valid is None else rest[valid].mean(axis=0)
+    info = {"sigma_at_rest_mm": [None] * 6, "rest_fraction": frac.tolist()}
     for i in range(6):
         if rest[:, i].sum() < 200:
             continue
@@ -692,9 +716,20 @@ def _rest_noise(r: np.ndarray, cmd: np.ndarray, sig: np.ndarray, q: float, dt: f
         if d1.size < 100:
             continue
         s_rest = max(float(np.sqrt(np.mean(d1 * d1) / 2.0)), q / np.sqrt(3.0), sig[i])
-        sig_t[rest[:, i], i] = s_rest
+        sig_t[rest_all[:, i], i] = s_rest
         info["sigma_at_rest_mm"][i] = s_rest
     return sig_t, info
+
+
+def rest_mask(cmd: np.ndarray, dt: float, hold_s: float = 0.05) -> np.ndarray:
+    """(n, 6) bool: the leg's command has not changed within the last ``hold_s`` (rest)."""
+    n = cmd.shape[0]
+    moving = np.vstack([np.zeros((1, 6), bool), np.abs(np.diff(cmd, axis=0)) > 0])
+    w = max(1, int(round(hold_s / dt)))
+    # rest: no command change within the last w ticks
+    csum = np.cumsum(np.vstack([np.zeros((1, 6)), moving.astype(float)]), axis=0)
+    recent = csum[1:] - csum[np.maximum(np.arange(1, n + 1) - w, 0)]
+    return recent == 0
 
 
 def _without(m: TrackingModel, term: str) -> TrackingModel:
@@ -732,13 +767,37 @@ def _heldout_z(fitter: _Fitter, models: list[TrackingModel], edges: np.ndarray) 
     return out
 
 
+def _summary_text(detected: bool, channels: list[str], rms_b: float, rms_a: float,
+                  sig: np.ndarray, q: float, total_ex: float, frac: float, findings: list,
+                  remainder: str) -> str:
+    """The encoder channel's summary sentence (without the servo-baseline words)."""
+    from hexview.diagnose.external import _label
+
+    if not detected:
+        return (f"The measured legs match the nominal servo model within the noise floor "
+                f"(σ ≈ {1e6 * np.mean(sig):.0f} nm per leg, encoder step {q * 1e6:.0f} nm); "
+                "no effect is needed.")
+    names = ", ".join(_label(f) for f in findings)
+    return (f"Following error above the noise floor on {', '.join(channels)} "
+            f"(RMS {rms_b * 1e6:.1f} nm vs σ ≈ {1e6 * np.mean(sig):.1f} nm, "
+            f"{total_ex:.1f} σ); {verdict(frac, names, remainder)}; RMS after "
+            f"{rms_a * 1e6:.1f} nm.")
+
+
 def _remainder_words(left_ex: float, t: np.ndarray, z: np.ndarray, legs: list[int]) -> str:
     """Where the residual left above the noise sits, in words (or that none is left)."""
     if left_ex <= 5.0:
         return "what remains is at the noise floor"
-    per_leg = np.mean(z ** 2, axis=0) - 1.0
-    hot = [int(i) + 1 for i in np.argsort(per_leg)[::-1] if per_leg[i] > 0.2][:3] or legs
     wins = excess_windows(t, z, max(20, len(t) // 100), 5.0, max_windows=3)
+    return remainder_text(left_ex, np.mean(z ** 2, axis=0) - 1.0, wins, legs)
+
+
+def remainder_text(left_ex: float, per_leg: np.ndarray, wins: list, legs: list[int]) -> str:
+    """:func:`_remainder_words` from the statistics: the excess left (σ), each leg's mean z²
+    − 1, and the windows where it sits."""
+    if left_ex <= 5.0:
+        return "what remains is at the noise floor"
+    hot = [int(i) + 1 for i in np.argsort(per_leg)[::-1] if per_leg[i] > 0.2][:3] or legs
     where = f" in {', '.join(f'{a:.3g}–{b:.3g} s' for a, b in wins)}" if wins else ""
     return (f"a residual of {left_ex:.1f} σ remains unexplained, mostly on legs {hot}{where} "
             "(no covariate of the signature library explains it)")
