@@ -1,6 +1,9 @@
 """Long recordings: an hour at 2 kHz through plan → simulate → (convert) → diagnose.
 
-Run: ``.venv/bin/python benchmarks/bench_long.py [--hours 1] [--out DIR] [--skip-diagnose]``.
+Run: ``.venv/bin/python benchmarks/bench_long.py [--hours 1] [--out DIR] [--skip-diagnose]``;
+``--reuse`` keeps the plan, recording and CSV already in ``--out``; ``--diagnose-csv`` also
+diagnoses the CSV copy; ``--excerpt-s 120`` diagnoses the first two minutes (in memory) and
+compares the findings with the whole recording's (parameters within their uncertainties).
 
 Every step is the ``hexview`` command in its own child process, one at a time, so its wall
 time and peak RSS (``ru_maxrss`` of a helper process's only child) are its own. The workload:
@@ -100,17 +103,24 @@ def main() -> None:
     ap.add_argument("--diagnose-cap-gb", type=float, default=6.0)
     ap.add_argument("--diagnose-timeout", type=float, default=900.0)
     ap.add_argument("--json", type=Path, help="write the results as JSON")
+    ap.add_argument("--reuse", action="store_true",
+                    help="skip plan/simulate/convert when their outputs exist in --out")
+    ap.add_argument("--diagnose-csv", action="store_true", help="also diagnose rec.csv")
+    ap.add_argument("--excerpt-s", type=float, default=0.0,
+                    help="also diagnose the first this many seconds and compare the findings")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         d = args.out or Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
         from hexview.trajectory import save_waypoints_csv
 
-        w = waypoints_for(args.hours)
-        save_waypoints_csv(d / "wp.csv", w, comment=f"bench_long: {len(w)} waypoints")
-        (d / "effects.toml").write_text(EFFECTS)
-        print(f"{len(w)} waypoints; load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores",
-              flush=True)
+        if not (args.reuse and (d / "wp.csv").exists()):
+            w = waypoints_for(args.hours)
+            save_waypoints_csv(d / "wp.csv", w, comment=f"bench_long: {len(w)} waypoints")
+            (d / "effects.toml").write_text(EFFECTS)
+        n_wp = sum(1 for ln in (d / "wp.csv").read_text().splitlines()
+                   if ln and not ln.startswith("#")) - 1
+        print(f"{n_wp} waypoints; load {_load()} on {os.cpu_count()} cores", flush=True)
         steps = [
             ("plan", ["plan", str(d / "wp.csv"), "--out", str(d / "traj.parquet"),
                       "--max-velocity", ",".join(map(str, MAX_VELOCITY))], {}),
@@ -121,19 +131,30 @@ def main() -> None:
         if not args.skip_convert:
             steps.append(("convert to CSV", ["convert", str(d / "rec.parquet"),
                                              str(d / "rec.csv")], {}))
+        if args.reuse:
+            outs = {"plan": "traj.parquet", "simulate": "rec.parquet",
+                    "convert to CSV": "rec.csv"}
+            steps = [s for s in steps if not (d / outs[s[0]]).exists()]
+        cap = {"cap_gb": args.diagnose_cap_gb, "timeout_s": args.diagnose_timeout}
         if not args.skip_diagnose:
             steps.append(("diagnose", ["diagnose", str(d / "rec.parquet"), "--json",
-                                       str(d / "diag.json")],
-                          {"cap_gb": args.diagnose_cap_gb,
-                           "timeout_s": args.diagnose_timeout}))
+                                       str(d / "diag.json")], cap))
+        if args.diagnose_csv:
+            steps.append(("diagnose CSV", ["diagnose", str(d / "rec.csv"), "--json",
+                                           str(d / "diag_csv.json")], cap))
+        if args.excerpt_s > 0:
+            _excerpt(d / "rec.parquet", d / "excerpt.parquet", args.excerpt_s)
+            steps.append(("diagnose excerpt", ["diagnose", str(d / "excerpt.parquet"),
+                                               "--json", str(d / "diag_excerpt.json")], cap))
         results = []
         for name, cmd, kw in steps:
             r = _isolated(name, cmd, **kw)
             results.append(r)
             status = "ok" if r["returncode"] == 0 else (
                 "TIMEOUT" if r["timed_out"] else f"exit {r['returncode']}")
-            print(f"{name:15s} {r['wall_s']:8.1f} s wall {r['cpu_s']:8.1f} s CPU  peak RSS "
-                  f"{r['peak_rss_gb']:.2f} GB  {status}", flush=True)
+            r["load_after"] = _load()
+            print(f"{name:16s} {r['wall_s']:8.1f} s wall {r['cpu_s']:8.1f} s CPU  peak RSS "
+                  f"{r['peak_rss_gb']:.2f} GB  {status}  (load {r['load_after']})", flush=True)
             if r["returncode"] != 0:
                 print("   " + r["stderr"].strip().replace("\n", "\n   ")[-1500:], flush=True)
                 if name in ("plan", "simulate"):
@@ -144,12 +165,60 @@ def main() -> None:
             print(f"{k:15s} {v / 1e6:8.1f} MB")
         if "rec.csv" in sizes:
             print(f"Parquet / CSV   {sizes['rec.parquet'] / sizes['rec.csv']:8.3f}")
-        if (d / "diag.json").exists():
-            diag = json.loads((d / "diag.json").read_text())
-            print("diagnose effects:", [(e["name"], e.get("params")) for e in diag["effects"]])
+        diags = {}
+        for name in ("diag", "diag_csv", "diag_excerpt"):
+            if (d / f"{name}.json").exists() and any(r["step"].startswith("diagnose")
+                                                      for r in results):
+                diags[name] = json.loads((d / f"{name}.json").read_text())
+                print(f"{name}:", [(e["name"], e.get("params"), e.get("uncertainty"))
+                                   for e in diags[name]["effects"]])
+        compare = {}
+        if "diag" in diags and "diag_excerpt" in diags:
+            compare = compare_findings(diags["diag"], diags["diag_excerpt"])
+            for k, v in compare.items():
+                print(f"  {k}: {v}")
         if args.json:
-            args.json.write_text(json.dumps({"waypoints": len(w), "steps": results,
-                                             "sizes": sizes}, indent=2))
+            args.json.write_text(json.dumps({"waypoints": n_wp, "steps": results,
+                                             "sizes": sizes, "compare": compare}, indent=2))
+
+
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def _excerpt(src: Path, dst: Path, seconds: float) -> None:
+    """The first ``seconds`` of a 2 kHz recording, written as Parquet (metadata kept)."""
+    from hexview.recording import read_recording, write_recording
+
+    rec = read_recording(src, rows=(0, int(round(seconds * (rec_rate(src))))))
+    write_recording(dst, rec.data, rec.metadata, rec.columns)
+
+
+def rec_rate(path: Path) -> float:
+    from hexview.recording import recording_info
+
+    return float(recording_info(path)[0].get("rate_hz", 2000.0))
+
+
+def compare_findings(whole: dict, excerpt: dict) -> dict:
+    """Each effect of either diagnosis: its parameters in both and the difference in units
+    of the combined 1σ (None where one of them does not report it)."""
+    a = {e["name"]: e for e in whole["effects"]}
+    b = {e["name"]: e for e in excerpt["effects"]}
+    out = {}
+    for name in sorted(set(a) | set(b)):
+        if name not in a or name not in b:
+            out[name] = f"only in the {'whole recording' if name in a else 'excerpt'}"
+            continue
+        row = {}
+        for k, va in a[name]["params"].items():
+            vb = b[name]["params"].get(k)
+            sa, sb = a[name]["uncertainty"].get(k), b[name]["uncertainty"].get(k)
+            z = (abs(va - vb) / np.hypot(sa, sb)) if None not in (vb, sa, sb) else None
+            row[k] = {"whole": va, "excerpt": vb, "sigma_whole": sa, "sigma_excerpt": sb,
+                      "diff_in_sigma": z}
+        out[name] = row
+    return out
 
 
 def _isolated(name: str, cmd: list[str], **kw) -> dict:

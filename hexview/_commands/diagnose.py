@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 
@@ -36,12 +38,18 @@ def run(args: argparse.Namespace) -> int:
     from hexview._commands.common import UserError
     from hexview._commands.progress import spinner
     from hexview.diagnose import DiagnoseError, diagnose, write_report
+    from hexview.diagnose._long import is_long
     from hexview.effects_file import EffectsFileError
     from hexview.recording import RecordingError
 
     try:
-        with spinner(f"diagnosing {args.recording.name}"):
-            d = diagnose(args.recording, args.geometry, margin=args.margin)
+        if args.recording.is_file() and is_long(args.recording):
+            with _steps(args.recording.name) as update:
+                d = diagnose(args.recording, args.geometry, margin=args.margin,
+                             progress=update)
+        else:
+            with spinner(f"diagnosing {args.recording.name}"):
+                d = diagnose(args.recording, args.geometry, margin=args.margin)
     except (RecordingError, DiagnoseError, EffectsFileError) as exc:
         raise UserError(str(exc)) from None
     if args.report:
@@ -55,3 +63,27 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(text)
     return 0
+
+
+@contextmanager
+def _steps(name: str) -> Iterator[Callable[[str, float, float], None]]:
+    """A progress bar per step of a long recording's diagnosis (``update(step, done, total)``
+    opens the next step's bar, or spinner, when the step changes)."""
+    from hexview._commands.progress import progress, spinner
+
+    with ExitStack() as stack:
+        cur: dict = {}
+
+        def update(step: str, done: float, total: float) -> None:
+            if cur.get("step") != step:
+                if "cm" in cur:
+                    cur.pop("cm").__exit__(None, None, None)
+                cur["step"] = step
+                # a step reported once (total 1) has no chunks to count: a spinner
+                cur["cm"] = (spinner if total <= 1 else progress)(f"{name}: {step}")
+                cur["fn"] = cur["cm"].__enter__() or (lambda done, total: None)
+            cur["fn"](done, total)
+
+        stack.callback(lambda: cur.pop("cm").__exit__(None, None, None) if "cm" in cur
+                       else None)
+        yield update

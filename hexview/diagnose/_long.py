@@ -584,8 +584,10 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     del wins
     per = len(ranges) // folds
     fold_edges = np.r_[[starts[f * per] for f in range(folds)], len(tc)]
+    # the servo baselines cached by the fits: at most ~200 MB
+    cache = max(2, int(200e6 / (48 * len(tc))))
     enc = analyse_tracking_arrays(tc, cmd_c, meas_c, rec.rate_hz, quantum=q, valid=valid,
-                                  fold_edges=fold_edges, **kw)
+                                  fold_edges=fold_edges, max_cached=cache, **kw)
     rate_note = enc["noise"].get("rate_note")
     if rate_note:  # the concatenated times are uniform: compare the metadata with the file's
         enc["noise"].pop("rate_note")

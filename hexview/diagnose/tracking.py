@@ -187,8 +187,9 @@ class _Fitter:
 
     def __init__(self, u: np.ndarray, r: np.ndarray, sig: np.ndarray, dt: float,
                  mask: np.ndarray | None = None, cmd: np.ndarray | None = None,
-                 servo: object | None = None) -> None:
+                 servo: object | None = None, max_cached: int = 64) -> None:
         self.u, self.r, self.sig, self.dt = u, r, sig, dt
+        self.max_cached = max_cached  # simulated baselines kept (each n × 6 floats)
         self.mask = np.ones(u.shape[0], bool) if mask is None else mask
         self.cmd, self.servo = cmd, servo
         self._base: dict = {}
@@ -212,7 +213,7 @@ class _Fitter:
             from hexview.sim import ServoSim
             from hexview.sim.servo import DynamicEffects
 
-            if len(self._base) > 64:
+            if len(self._base) > self.max_cached:
                 self._base.clear()
             p = self.servo.replace(resolution_mm=0.0, noise_mm=0.0)  # type: ignore[attr-defined]
             if gains is not None:
@@ -371,7 +372,8 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
                             min_gain: float = 0.01, max_terms: int = 6, folds: int = 5,
                             screen: int = 3, signature: bool = True,
                             quantum: float | None = None, valid: np.ndarray | None = None,
-                            fold_edges: np.ndarray | None = None) -> dict:
+                            fold_edges: np.ndarray | None = None, max_cached: int = 64
+                            ) -> dict:
     """Diagnose the encoder channel of a time series. Returns the pieces of a
     :class:`Diagnosis` as a dict.
 
@@ -388,7 +390,8 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
     windows, :mod:`hexview.diagnose._long`) only carry the filters' and the loop's state: they
     are simulated but enter no fit and no statistic, and the signature search is not run.
     ``fold_edges`` (folds + 1 row indices) replace the equal time blocks of the
-    cross-validation. The result's ``_state`` holds the fitted models for a pass over a whole
+    cross-validation. ``max_cached``: simulated servo baselines kept in memory (each n × 6
+    floats). The result's ``_state`` holds the fitted models for a pass over a whole
     recording.
     """
     t = np.asarray(t, float)
@@ -428,7 +431,7 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
 
         servo = ServoParams(rate_hz=1.0 / dt)
     fitter = _Fitter(u, r, sig_t, dt, mask=vmask, cmd=cmd_legs if servo is not None else None,
-                     servo=servo)
+                     servo=servo, max_cached=max_cached)
     z0 = r / sig_t
     z0d = data(z0)
     infl0 = autocorr_inflation(z0d)
@@ -511,8 +514,8 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
             mask = np.ones(len(t), bool) if vmask is None else vmask.copy()
             mask[edges[k]:edges[k + 1]] = False
             if terms:
-                cv_models.append(_Fitter(u, r, sig_t, dt, mask, fitter.cmd, fitter.servo)
-                                 .fit(model, terms))
+                cv_models.append(_Fitter(u, r, sig_t, dt, mask, fitter.cmd, fitter.servo,
+                                         max_cached).fit(model, terms))
             else:
                 cv_models.append(model)
         held_z = data(_heldout_z(fitter, cv_models, edges))

@@ -1,0 +1,167 @@
+"""The bounded-memory path of ``diagnose`` (hexview.diagnose._long) on small files.
+
+The long path is forced on a 20 s recording with small windows and chunks; what it computes
+chunk by chunk is compared with the in-memory computation of the same quantity, and its
+findings with those of the in-memory diagnosis of the same file.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hexview.diagnose import diagnose
+from hexview.diagnose._long import (
+    LongSettings,
+    ZStats,
+    _full_pass,
+    _Gradient,
+    _scan,
+    estimated_rows,
+    is_long,
+)
+from hexview.diagnose.effects import play
+from hexview.diagnose.external import approach_directions
+from hexview.diagnose.noise import autocorr_inflation, excess_z
+from hexview.diagnose.tracking import TrackingModel
+from hexview.effects_file import EffectSpec
+from hexview.geometry import default_geometry
+from hexview.recording import convert_recording, read_recording, write_recording
+
+SMALL = dict(windows=5, window_s=2.0, lead_s=0.5, search_s=0.5, long_rows=1000)
+
+
+@pytest.fixture(scope="module")
+def geom():
+    return default_geometry()
+
+
+@pytest.fixture(scope="module")
+def rec_path(tmp_path_factory, geom):
+    """20 s at 2 kHz of point-to-point moves with 2 µm of backlash on leg 3, ext every 10th
+    sample, as Parquet and CSV."""
+    from hexview.diagnose.synth import smooth_moves
+    from hexview.sim import simulate_tracking
+
+    t, poses = smooth_moves(np.random.default_rng(3), 20.0, 2000.0)
+    res = simulate_tracking(geom, t, poses, [EffectSpec("backlash", {"L3": 2e-3})], seed=4,
+                            ext_every=10)
+    d = tmp_path_factory.mktemp("long")
+    p = d / "rec.parquet"
+    write_recording(p, res.columns(), {k: str(v) for k, v in res.metadata.items()})
+    convert_recording(p, d / "rec.csv", digits=None)
+    return p
+
+
+def _chunks(x: np.ndarray, sizes: list[int]):
+    k = 0
+    for s in sizes:
+        yield x[k:k + s]
+        k += s
+    if k < len(x):
+        yield x[k:]
+
+
+def test_zstats_equal_the_in_memory_statistics_for_any_chunking():
+    rng = np.random.default_rng(0)
+    e = rng.standard_normal((5003, 6))
+    z = np.empty_like(e)
+    z[0] = e[0]
+    for k in range(1, len(z)):  # AR(1): inflation well above 1
+        z[k] = 0.6 * z[k - 1] + e[k]
+    z = z * 0.8 + 0.1
+    for sizes in ([1, 0, 2, 997, 3], [5003], list(rng.integers(0, 400, 40))):
+        acc = ZStats(len(z))
+        for c in _chunks(z, sizes):
+            acc.add(c)
+        for cols in (None, [2], [0, 4]):
+            zc = z if cols is None else z[:, cols]
+            ref = autocorr_inflation(zc)
+            assert acc.inflation(cols) == pytest.approx(ref, rel=1e-12)
+            assert acc.mean_sq(cols) == pytest.approx(np.mean(zc ** 2), rel=1e-12)
+            assert acc.excess(cols) == pytest.approx(excess_z(zc, ref), rel=1e-12)
+
+
+def test_chunked_gradient_and_directions_equal_the_whole_array(geom, rec_path):
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 3000))
+    f = np.cumsum(rng.standard_normal((3000, 6)), axis=0)
+    keep = rng.random(3000) < 0.3
+    keep[[0, -1]] = True
+    g = _Gradient()
+    out = [g.add(t[a:a + 211], f[a:a + 211], keep[a:a + 211]) for a in range(0, 3000, 211)]
+    out.append(g.finish())
+    np.testing.assert_allclose(np.concatenate(out), np.gradient(f, t, axis=0)[keep],
+                               rtol=1e-12, atol=1e-12)
+    # the scan's per-row covariates at the ext rows (chunks of 997 rows)
+    rec = read_recording(rec_path)
+    s = _scan(rec_path, geom, rec.columns, len(rec), LongSettings(chunk_rows=997), None)
+    ok = np.isfinite(rec.ext_pose).all(axis=1)
+    cl = rec.cmd_legs
+    np.testing.assert_array_equal(np.concatenate(s.ext["dirs"]),
+                                  approach_directions(cl, min_step=1e-9)[ok])
+    np.testing.assert_allclose(np.concatenate(s.ext["vel"]),
+                               np.gradient(cl, rec.t, axis=0)[ok], rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(np.concatenate(s.ext["ext"]), rec.ext_pose[ok])
+    assert s.n == len(rec)
+    assert s.c0_max == pytest.approx(np.max(np.abs(cl - __import__(
+        "hexview.kinematics", fromlist=["leg_lengths"]).leg_lengths(geom, rec.cmd_pose))))
+
+
+def test_full_pass_equals_the_in_memory_residuals(geom, rec_path):
+    """The model run chunk by chunk with lead-ins gives the residual of the whole-array run."""
+    from hexview.sim import ServoParams, ideal_servo_response
+
+    rec = read_recording(rec_path)
+    n = len(rec)
+    dt = 1 / 2000.0
+    model = TrackingModel(backlash=np.r_[0, 0, 2e-3, 0, 0, 0])
+    cv = [TrackingModel(backlash=np.r_[0, 0, 2e-3 * (1 + 0.01 * k), 0, 0, 0])
+          for k in range(5)]
+    sig = np.full(6, 1.5e-5)
+    state = {"model": model, "cv_models": cv, "terms": ["backlash:L3"],
+             "baseline": "hexview_nominal", "servo": ServoParams(rate_hz=2000.0),
+             "sigma_mm": sig, "sigma_at_rest_mm": [None] * 6, "dt": dt}
+    fold_rows = np.linspace(0, n, 6).astype(int)
+    accs = [_full_pass(rec_path, rec.columns, geom, state, n, fold_rows,
+                       LongSettings(chunk_rows=c), None) for c in (3001, 10 ** 7)]
+    u = ideal_servo_response(rec.cmd_legs, 2000.0)
+    r = rec.meas_legs - u
+    after = r - (play(u, model.backlash) - u)
+    for acc in accs:
+        np.testing.assert_allclose(acc.sr, np.sum(r ** 2, axis=0), rtol=1e-10)
+        np.testing.assert_allclose(acc.sa, np.sum(after ** 2, axis=0), rtol=1e-9)
+        assert acc.z0.inflation() == pytest.approx(autocorr_inflation(r / sig), rel=1e-9)
+        assert acc.z1.mean_sq() == pytest.approx(np.mean((after / sig) ** 2), rel=1e-9)
+        held = np.empty_like(r)
+        for k in range(5):
+            sl = slice(fold_rows[k], fold_rows[k + 1])
+            held[sl] = (r - (play(u, cv[k].backlash) - u))[sl]
+            assert acc.fh[k] == pytest.approx(np.sum((held[sl] / sig) ** 2), rel=1e-9)
+            assert acc.fw["backlash:L3"][k] == pytest.approx(np.sum((r[sl] / sig) ** 2),
+                                                             rel=1e-9)
+        np.testing.assert_allclose(acc.sha, np.sum(held ** 2, axis=0), rtol=1e-9)
+
+
+def test_long_path_finds_what_the_in_memory_diagnosis_finds(geom, rec_path):
+    assert not is_long(rec_path) and is_long(rec_path, 1000)
+    csv = rec_path.with_suffix(".csv")
+    assert abs(estimated_rows(csv) - estimated_rows(rec_path)) < 0.2 * estimated_rows(rec_path)
+    ref = diagnose(rec_path)
+    runs = [diagnose(p, long=LongSettings(**SMALL, chunk_rows=c))
+            for p, c in ((rec_path, 4001), (csv, 7919))]
+    (fr,) = [f for f in ref.effects if f.name == "backlash"]
+    for d in runs:
+        assert [f.name for f in d.effects] == [f.name for f in ref.effects]
+        (fl,) = [f for f in d.effects if f.name == "backlash"]
+        assert fl.legs == fr.legs == [3]
+        tol = 3 * np.hypot(fl.uncertainty["L3"], fr.uncertainty["L3"])
+        assert abs(fl.params["L3"] - fr.params["L3"]) < tol
+        assert any("long recording" in n_ for n_ in d.notes)
+        fe, fm = d.fit["channels"]["encoders"], ref.fit["channels"]["encoders"]
+        # the RMS before is over every row: the same numbers
+        assert fe["rms_before"] == pytest.approx(fm["rms_before"], rel=1e-9)
+        assert fe["rms_after"] == pytest.approx(fm["rms_after"], rel=1e-3)
+        assert d.mismatch["per_channel"]["encoders"]["legs"] == [3]
+    # the Parquet and CSV runs read the same numbers (CSV written exactly)
+    assert runs[0].effects[0].params == pytest.approx(runs[1].effects[0].params, rel=1e-9)
