@@ -66,12 +66,13 @@ class LongSettings:
     ext channel (evenly spaced; its cost per row is ~0.3 ms of CPU and ~4 kB of memory).
     """
 
-    def __init__(self, windows: int = 20, window_s: float = 5.0, lead_s: float = 1.0,
-                 search_s: float = 2.0, chunk_rows: int = 65_536,
-                 long_rows: int = LONG_ROWS, final_lead_s: float = 2.0,
-                 ext_rows: int = 60_000) -> None:
+    def __init__(self, windows: int = 20, window_s: float = 3.0, lead_s: float = 0.5,
+                 search_s: float = 1.5, chunk_rows: int = 65_536,
+                 long_rows: int | None = None, final_lead_s: float = 2.0,
+                 ext_rows: int = 30_000) -> None:
         self.windows, self.window_s, self.lead_s = windows, window_s, lead_s
-        self.search_s, self.chunk_rows, self.long_rows = search_s, chunk_rows, long_rows
+        self.search_s, self.chunk_rows = search_s, chunk_rows
+        self.long_rows = LONG_ROWS if long_rows is None else long_rows
         self.final_lead_s, self.ext_rows = final_lead_s, ext_rows
 
 
@@ -90,9 +91,10 @@ def estimated_rows(path: str | Path) -> int:
     return int(path.stat().st_size / per_row)
 
 
-def is_long(path: str | Path, long_rows: int = LONG_ROWS) -> bool:
-    """Whether ``diagnose`` takes the bounded-memory path for this file."""
-    return estimated_rows(path) > long_rows
+def is_long(path: str | Path, long_rows: int | None = None) -> bool:
+    """Whether ``diagnose`` takes the bounded-memory path for this file (more than
+    ``long_rows`` rows, default :data:`LONG_ROWS`)."""
+    return estimated_rows(path) > (LONG_ROWS if long_rows is None else long_rows)
 
 
 # -- streaming statistics of a whitened residual ----------------------------------------------
@@ -117,8 +119,8 @@ class ZStats:
         if not len(z):
             return
         blk = (self.n + np.arange(len(z))) // self.b
-        np.add.at(self.bs, blk, z)
-        np.add.at(self.bs2, blk, z * z)
+        _add_sorted(self.bs, blk, z)
+        _add_sorted(self.bs2, blk, z * z)
         self.s1 += z.sum(axis=0)
         self.s2 += np.sum(z * z, axis=0)
         if self.last is not None:
@@ -162,6 +164,15 @@ class ZStats:
         rho = max(0.0, num / den if den > 0 else 0.0)
         ar = (1 + rho) / (1 - rho) if rho < 0.999 else 1e3
         return float(max(1.0, bm, min(ar, 1e3)))
+
+
+def _add_sorted(out: np.ndarray, idx: np.ndarray, x: np.ndarray) -> None:
+    """``np.add.at(out, idx, x)`` for a non-decreasing ``idx`` (one sum per run of equal
+    indices, much faster than ``add.at``)."""
+    if not len(idx):
+        return
+    starts = np.r_[0, np.flatnonzero(np.diff(idx)) + 1]
+    out[idx[starts]] += np.add.reduceat(x, starts, axis=0)
 
 
 def excess_from(mean_sq: float, size: int, inflation: float) -> float:
@@ -318,17 +329,17 @@ def _scan(path: Path, geom: Geometry, names: list[str], n_est: int, st: LongSett
 
 # -- pass 2: the windows ---------------------------------------------------------------------
 def _windows(speed: np.ndarray, n: int, dt: float, st: LongSettings, folds: int
-             ) -> list[tuple[int, int]]:
-    """Row ranges ``[a, b)`` of the motion windows: ``st.windows`` spread evenly, each of about
-    ``lead + window`` seconds, both ends moved (by up to ``search_s``) to where the command is
-    slowest, so that concatenated windows join without a kink in the command."""
+             ) -> tuple[list[tuple[int, int]], int]:
+    """Row ranges ``[a, b)`` of the motion windows, and the lead-in's rows: ``st.windows``
+    spread evenly, each of about ``lead + window`` seconds, both ends moved (by up to
+    ``search_s``) to where the command is slowest, so that concatenated windows join without a
+    kink in the command. On a recording too short for them (forced onto this path) the windows
+    shrink to cover half of it."""
     k = max(folds, st.windows - st.windows % folds)
-    lead, width = int(round(st.lead_s / dt)), int(round(st.window_s / dt))
-    search = max(1, int(round(st.search_s / dt)))
+    f = min(1.0, n / (2.0 * k * (st.lead_s + st.window_s + st.search_s) / dt))
+    lead, width = int(round(f * st.lead_s / dt)), max(1, int(round(f * st.window_s / dt)))
+    search = max(1, int(round(f * st.search_s / dt)))
     total = lead + width + search
-    if k * total > n:
-        raise ValueError(f"the recording ({n} rows) is too short for {k} windows of "
-                         f"{total} rows")
     starts = np.round(np.linspace(0, n - total - search, k)).astype(int)
     out = []
     for j, a0 in enumerate(starts):
@@ -336,7 +347,7 @@ def _windows(speed: np.ndarray, n: int, dt: float, st: LongSettings, folds: int
         e0 = a + lead + width
         b = int(e0 + np.argmin(speed[e0:e0 + search])) + 1
         out.append((a, min(b, n)))
-    return out
+    return out, lead
 
 
 def _read_ranges(path: Path, ranges: list[tuple[int, int]], cols: list[str], chunk_rows: int
@@ -481,11 +492,11 @@ def _full_pass(path: Path, names: list[str], geom: Geometry, state: dict, n: int
         acc.z0.add(z0)
         acc.z1.add(z1)
         acc.zh.add(zh)
-        np.add.at(acc.f0, fold, np.sum(z0 ** 2, axis=1))
-        np.add.at(acc.fh, fold, np.sum(zh ** 2, axis=1))
-        np.add.at(acc.fn, fold, 6)
+        _add_sorted(acc.f0, fold, np.sum(z0 ** 2, axis=1))
+        _add_sorted(acc.fh, fold, np.sum(zh ** 2, axis=1))
+        _add_sorted(acc.fn, fold, np.full(m, 6.0))
         for tm in terms:
-            np.add.at(acc.fw[tm], fold, np.sum((held_w[tm] / sig_t) ** 2, axis=1))
+            _add_sorted(acc.fw[tm], fold, np.sum((held_w[tm] / sig_t) ** 2, axis=1))
         acc.sr += np.sum(r ** 2, axis=0)
         acc.sa += np.sum(after ** 2, axis=0)
         acc.sha += np.sum(held ** 2, axis=0)
@@ -500,8 +511,8 @@ def _full_pass(path: Path, names: list[str], geom: Geometry, state: dict, n: int
         acc.dn += np.sum(np.where(dn, r, 0.0), axis=0)
         acc.dnn += dn.sum(axis=0)
         b = gi // acc.bin
-        np.add.at(acc.b0, b, z0 ** 2)
-        np.add.at(acc.b1, b, z1 ** 2)
+        _add_sorted(acc.b0, b, z0 ** 2)
+        _add_sorted(acc.b1, b, z1 ** 2)
         acc.bt[b, 0] = np.fmin(acc.bt[b, 0], t)
         acc.bt[b, 1] = np.fmax(acc.bt[b, 1], t)
         keep = gi % acc.dec == 0
@@ -568,7 +579,7 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     speed = np.concatenate(s.speed)
     s.speed = []
     folds = 5
-    ranges = _windows(speed, n, dt, st, folds)
+    ranges, lead = _windows(speed, n, dt, st, folds)
     del speed
     has_cmd_l = all(k in names for k in CMD_LEGS)
     cols = ["t", *(CMD_LEGS if has_cmd_l else CMD_POSE), *MEAS_LEGS]
@@ -579,7 +590,6 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     if progress:
         progress("fitting the motion windows", 0, 1)
     wins = _read_ranges(path, ranges, cols, st.chunk_rows)
-    lead = int(round(st.lead_s / dt))
     tc, cmd_c, meas_c, valid, starts = _concatenate(wins, lead, dt, legs_of)
     del wins
     per = len(ranges) // folds
@@ -605,7 +615,7 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     enc["extras"]["long_recording"] = {
         "rows": n, "windows_s": [[float(a * dt), float(b * dt)] for a, b in ranges],
         "window_rows_fitted": int(sum(b - a - lead for a, b in ranges)),
-        "lead_in_s": st.lead_s}
+        "lead_in_s": lead * dt}
     parts = [("encoders", enc)]
     ext_n = ext_all = sum(len(x) for x in s.ext["t"])
     if ext_n >= 8:
