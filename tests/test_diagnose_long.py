@@ -143,25 +143,98 @@ def test_full_pass_equals_the_in_memory_residuals(geom, rec_path):
         np.testing.assert_allclose(acc.sha, np.sum(held ** 2, axis=0), rtol=1e-9)
 
 
-def test_long_path_finds_what_the_in_memory_diagnosis_finds(geom, rec_path):
+def test_long_path_finds_what_the_in_memory_diagnosis_finds(tmp_path, rec_path, monkeypatch):
+    """``hexview diagnose`` above the threshold takes the long path (with progress); it finds
+    the same effect on the same legs, parameters within their uncertainties, the same RMS
+    before (over every row) and after, as the in-memory diagnosis."""
+    import json
+
+    import hexview.diagnose as diag_mod
+    import hexview.diagnose._long as long_mod
+    from hexview._commands.diagnose import _steps
+    from hexview.cli import main
+
     assert not is_long(rec_path) and is_long(rec_path, 1000)
+    ref = diagnose(rec_path).to_json()
+    seen = {}
+
+    def small(path, geometry=None, *, margin=None, progress=None):
+        seen["progress"] = progress
+        return diagnose(path, geometry, margin=margin, progress=progress,
+                        long=LongSettings(**SMALL, chunk_rows=4001))
+
+    monkeypatch.setattr(long_mod, "LONG_ROWS", 1000)
+    monkeypatch.setattr(diag_mod, "diagnose", small)
+    assert main(["diagnose", str(rec_path), "--json", str(tmp_path / "d.json")]) == 0
+    assert callable(seen["progress"])
+    d = json.loads((tmp_path / "d.json").read_text())
+    assert d["long_recording"]["rows"] == len(read_recording(rec_path, columns=["t"]))
+    assert len(d["long_recording"]["windows_s"]) == 5
+    assert any("long recording" in n_ for n_ in d["notes"])
+    assert [f["name"] for f in d["effects"]] == [f["name"] for f in ref["effects"]] \
+        == ["backlash"]
+    fl, fr = d["effects"][0], ref["effects"][0]
+    assert fl["legs"] == fr["legs"] == [3]
+    # 10 s of windows against 20 s: the fits' σ (white-noise least squares) understate the
+    # scatter between subsets of one file (four window layouts: 2.0007–2.0017 µm, σ 0.25 nm)
+    assert abs(fl["params"]["L3"] - fr["params"]["L3"]) < 5 * np.hypot(
+        fl["uncertainty"]["L3"], fr["uncertainty"]["L3"])
+    assert fl["params"]["L3"] == pytest.approx(2e-3, rel=1e-3)
+    fe, fm = d["fit"]["channels"]["encoders"], ref["fit"]["channels"]["encoders"]
+    assert fe["rms_before"] == pytest.approx(fm["rms_before"], rel=1e-9)
+    assert fe["max_before"] == pytest.approx(fm["max_before"], rel=1e-12)
+    assert fe["rms_after"] == pytest.approx(fm["rms_after"], rel=1e-3)
+    me, mm = (x["mismatch"]["per_channel"]["encoders"] for x in (d, ref))
+    assert me["legs"] == mm["legs"] == [3]
+    assert me["motion_directions"]["L3"] == pytest.approx(mm["motion_directions"]["L3"],
+                                                          rel=1e-9)
+    assert me["explained_fraction_heldout"] == pytest.approx(1.0, abs=1e-3)
+    with _steps("x") as update:  # progress per step (hidden off a terminal)
+        for step, k, total in (("a", 0, 2), ("a", 1, 2), ("b", 0, 1)):
+            update(step, k, total)
+
+
+def test_csv_and_parquet_give_the_same_rows(geom, rec_path):
+    from hexview.diagnose._long import _read_ranges
+
     csv = rec_path.with_suffix(".csv")
-    assert abs(estimated_rows(csv) - estimated_rows(rec_path)) < 0.2 * estimated_rows(rec_path)
-    ref = diagnose(rec_path)
-    runs = [diagnose(p, long=LongSettings(**SMALL, chunk_rows=c))
-            for p, c in ((rec_path, 4001), (csv, 7919))]
-    (fr,) = [f for f in ref.effects if f.name == "backlash"]
-    for d in runs:
-        assert [f.name for f in d.effects] == [f.name for f in ref.effects]
-        (fl,) = [f for f in d.effects if f.name == "backlash"]
-        assert fl.legs == fr.legs == [3]
-        tol = 3 * np.hypot(fl.uncertainty["L3"], fr.uncertainty["L3"])
-        assert abs(fl.params["L3"] - fr.params["L3"]) < tol
-        assert any("long recording" in n_ for n_ in d.notes)
-        fe, fm = d.fit["channels"]["encoders"], ref.fit["channels"]["encoders"]
-        # the RMS before is over every row: the same numbers
-        assert fe["rms_before"] == pytest.approx(fm["rms_before"], rel=1e-9)
-        assert fe["rms_after"] == pytest.approx(fm["rms_after"], rel=1e-3)
-        assert d.mismatch["per_channel"]["encoders"]["legs"] == [3]
-    # the Parquet and CSV runs read the same numbers (CSV written exactly)
-    assert runs[0].effects[0].params == pytest.approx(runs[1].effects[0].params, rel=1e-9)
+    n = estimated_rows(rec_path)
+    assert abs(estimated_rows(csv) - n) < 0.2 * n
+    ranges = [(0, 1500), (7000, 9001), (n - 10, n)]
+    cols = ["t", "cmd_L3", "meas_L3"]
+    for a, b in zip(_read_ranges(rec_path, ranges, cols, 997), _read_ranges(csv, ranges, cols,
+                                                                           997), strict=True):
+        for k in cols:
+            np.testing.assert_array_equal(a[k], b[k])
+    sp = _scan(rec_path, geom, read_recording(rec_path, rows=(0, 1)).columns, n,
+               LongSettings(chunk_rows=4096), None)
+    sc = _scan(csv, geom, read_recording(rec_path, rows=(0, 1)).columns, n,
+               LongSettings(chunk_rows=4096), None)
+    assert sp.n == sc.n == n and sp.c0_max == sc.c0_max
+    np.testing.assert_array_equal(np.concatenate(sp.ext["vel"]), np.concatenate(sc.ext["vel"]))
+
+
+def test_commanded_legs_check_from_the_scan_equals_the_in_memory_one(tmp_path, geom, rec_path):
+    from hexview.diagnose._long import _c0_long
+    from hexview.diagnose.core import check_controller_model
+    from hexview.diagnose.effects import limits_geometry
+    from hexview.kinematics import leg_lengths
+
+    rec = read_recording(rec_path)
+    g2 = limits_geometry(geom, "pivot_offset", {"dx_mm": 0.3, "dy_mm": -0.2, "dz_mm": 0.5})
+    data = dict(rec.data)
+    cl = leg_lengths(g2, rec.cmd_pose)
+    for i in range(6):
+        data[f"cmd_L{i + 1}"] = cl[:, i]
+    p = tmp_path / "pivot.parquet"
+    write_recording(p, data, rec.metadata, rec.columns)
+    s = _scan(p, geom, rec.columns, len(rec), LongSettings(chunk_rows=4099), None)
+    f_long, info_long = _c0_long(geom, s)
+    back = read_recording(p)  # (Parquet keeps 42 mantissa bits: compare with what it holds)
+    f_mem, info_mem = check_controller_model(geom, back.cmd_pose, back.cmd_legs)
+    assert info_long["max_abs_mm"] == pytest.approx(info_mem["max_abs_mm"], rel=1e-12)
+    assert info_long["cmd_L_step_mm"] == info_mem["cmd_L_step_mm"]
+    for k in ("dx_mm", "dy_mm", "dz_mm"):
+        assert f_long.params[k] == pytest.approx(f_mem.params[k], rel=1e-6)
+        assert f_long.params[k] == pytest.approx({"dx_mm": 0.3, "dy_mm": -0.2,
+                                                  "dz_mm": 0.5}[k], rel=1e-6)

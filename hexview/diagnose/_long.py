@@ -328,32 +328,51 @@ def _scan(path: Path, geom: Geometry, names: list[str], n_est: int, st: LongSett
 
 
 # -- pass 2: the windows ---------------------------------------------------------------------
+TRAVEL_MM = 0.05  # a lead-in lasts until every leg has travelled this far (sets its play)
+
+
 def _windows(speed: np.ndarray, n: int, dt: float, st: LongSettings, folds: int
-             ) -> tuple[list[tuple[int, int]], int]:
-    """Row ranges ``[a, b)`` of the motion windows, and the lead-in's rows: ``st.windows``
-    spread evenly, each of about ``lead + window`` seconds, both ends moved (by up to
-    ``search_s``) to where the command is slowest, so that concatenated windows join without a
-    kink in the command. On a recording too short for them (forced onto this path) the windows
-    shrink to cover half of it."""
+             ) -> tuple[list[tuple[int, int]], tuple[int, int, int, int]]:
+    """Where the motion windows may lie: ``st.windows`` row ranges ``[a, b)`` spread evenly,
+    each starting where the command is slowest within ``search_s`` of its nominal start (the
+    first at row 0), long enough for the longest lead-in; and ``(lead, lead_max, width,
+    search)`` in rows. On a recording too short for them (forced onto this path) the windows
+    shrink to cover about half of it."""
     k = max(folds, st.windows - st.windows % folds)
     f = min(1.0, n / (2.0 * k * (st.lead_s + st.window_s + st.search_s) / dt))
     lead, width = int(round(f * st.lead_s / dt)), max(1, int(round(f * st.window_s / dt)))
     search = max(1, int(round(f * st.search_s / dt)))
-    total = lead + width + search
-    starts = np.round(np.linspace(0, n - total - search, k)).astype(int)
+    spacing = n // k
+    lead_max = max(lead, min(int(round(5.0 / dt)), spacing - 2 * search - width - 1))
+    total = lead_max + width + search
+    starts = np.round(np.linspace(0, max(0, n - total - search), k)).astype(int)
     out = []
     for j, a0 in enumerate(starts):
         a = 0 if j == 0 else int(a0 + np.argmin(speed[a0:a0 + search]))
-        e0 = a + lead + width
-        b = int(e0 + np.argmin(speed[e0:e0 + search])) + 1
-        out.append((a, min(b, n)))
-    return out, lead
+        out.append((a, min(a + total, n)))
+    return out, (lead, lead_max, width, search)
+
+
+def _trim(cmd: np.ndarray, sizes: tuple[int, int, int, int]) -> tuple[int, int]:
+    """A window's lead-in and length (rows, from its first row): the lead-in lasts at least
+    ``lead`` rows and until every leg has travelled :data:`TRAVEL_MM` (so a backlash's state is
+    set by the real motion, not by the previous window; at most ``lead_max``); the fitted part
+    ``width`` rows; the end is moved by up to ``search`` rows to where the command is slowest,
+    so that the next window joins it without a kink."""
+    lead, lead_max, width, search = sizes
+    travel = np.cumsum(np.abs(np.diff(cmd, axis=0)), axis=0)
+    moved = np.all(travel >= TRAVEL_MM, axis=1)
+    first = int(np.argmax(moved)) + 1 if moved.any() else lead_max
+    ld = int(np.clip(first, lead, lead_max))
+    speed = np.r_[0.0, np.max(np.abs(np.diff(cmd, axis=0)), axis=1)]
+    e0 = min(ld + width, len(cmd) - 1)
+    b = int(e0 + np.argmin(speed[e0:e0 + search])) + 1
+    return ld, min(b, len(cmd))
 
 
 def _read_ranges(path: Path, ranges: list[tuple[int, int]], cols: list[str], chunk_rows: int
                  ) -> list[dict[str, np.ndarray]]:
-    """The rows of each range (sorted, disjoint): Parquet reads only their row groups; a CSV
-    is read once."""
+    """The rows of each range: Parquet reads only their row groups; a CSV is read once."""
     parts: list[dict[str, list]] = [{c: [] for c in cols} for _ in ranges]
     if is_parquet(path):
         for j, (a, b) in enumerate(ranges):
@@ -370,19 +389,19 @@ def _read_ranges(path: Path, ranges: list[tuple[int, int]], cols: list[str], chu
                     for k in cols:
                         parts[j][k].append(c[k][lo - g:hi - g])
             g += m
-            if g >= ranges[-1][1]:
+            if g >= max(b for _, b in ranges):
                 break
     return [{k: np.concatenate(v) for k, v in p.items()} for p in parts]
 
 
-def _concatenate(wins: list[dict[str, np.ndarray]], lead: int, dt: float, legs_of
+def _concatenate(wins: list[dict[str, np.ndarray]], leads: list[int], dt: float, legs_of
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[int]]:
     """The windows as one series: each shifted (command and encoder alike) to continue where
-    the previous one ended, its first ``lead`` rows not data; uniform sample times."""
+    the previous one ended, its lead-in rows not data; uniform sample times."""
     cmds, meas, valid, starts = [], [], [], []
     end = None
     k = 0
-    for w in wins:
+    for w, lead in zip(wins, leads, strict=True):
         c, m = legs_of(w), _block(w, MEAS_LEGS)
         shift = 0.0 if end is None else end - c[0]
         cmds.append(c + shift)
@@ -579,7 +598,7 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     speed = np.concatenate(s.speed)
     s.speed = []
     folds = 5
-    ranges, lead = _windows(speed, n, dt, st, folds)
+    ranges, sizes = _windows(speed, n, dt, st, folds)
     del speed
     has_cmd_l = all(k in names for k in CMD_LEGS)
     cols = ["t", *(CMD_LEGS if has_cmd_l else CMD_POSE), *MEAS_LEGS]
@@ -590,7 +609,13 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     if progress:
         progress("fitting the motion windows", 0, 1)
     wins = _read_ranges(path, ranges, cols, st.chunk_rows)
-    tc, cmd_c, meas_c, valid, starts = _concatenate(wins, lead, dt, legs_of)
+    leads = []
+    for j, w in enumerate(wins):
+        ld, b = _trim(legs_of(w), sizes)
+        wins[j] = {k: v[:b] for k, v in w.items()}
+        ranges[j] = (ranges[j][0], ranges[j][0] + b)
+        leads.append(ld)
+    tc, cmd_c, meas_c, valid, starts = _concatenate(wins, leads, dt, legs_of)
     del wins
     per = len(ranges) // folds
     fold_edges = np.r_[[starts[f * per] for f in range(folds)], len(tc)]
@@ -614,8 +639,9 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     _confirm(path, names, geom, enc, n, fold_rows, st, progress, notes)
     enc["extras"]["long_recording"] = {
         "rows": n, "windows_s": [[float(a * dt), float(b * dt)] for a, b in ranges],
-        "window_rows_fitted": int(sum(b - a - lead for a, b in ranges)),
-        "lead_in_s": lead * dt}
+        "window_rows_fitted": int(sum(b - a - ld for (a, b), ld in zip(ranges, leads,
+                                                                        strict=True))),
+        "lead_in_s": [ld * dt for ld in leads]}
     parts = [("encoders", enc)]
     ext_n = ext_all = sum(len(x) for x in s.ext["t"])
     if ext_n >= 8:
