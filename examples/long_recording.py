@@ -1,4 +1,4 @@
-"""A long recording in bounded memory: plan and simulate to Parquet, then read it lazily.
+"""A long recording in bounded memory: plan and simulate to Parquet, read it lazily, diagnose.
 
 Run: ``.venv/bin/python examples/long_recording.py [--seconds 600] [--out DIR]``.
 """
@@ -13,6 +13,7 @@ import numpy as np
 
 from hexview._stats import Lag1, Moments
 from hexview.constraints import feasible
+from hexview.diagnose import diagnose
 from hexview.effects_file import EffectSpec
 from hexview.geometry import default_geometry
 from hexview.recording import CMD_LEGS, MEAS_LEGS, iter_chunks, recording_info
@@ -59,6 +60,11 @@ def main() -> None:
     for i in range(6):
         print(f"leg {i + 1}: following error mean {mom.mean[i] * 1e3:+.3f} µm, "
               f"rms {mom.rms[i] * 1e3:.3f} µm, lag-1 {lag.value[i]:.3f}")
+
+    # above 1 000 000 rows diagnose works chunk by chunk too (docs/diagnosis.md §9a)
+    d = diagnose(rec)
+    for f in d.effects:
+        print(f"diagnose: {f.name} {f.params} ± {f.uncertainty}")
 
 
 if __name__ == "__main__":
