@@ -121,7 +121,8 @@ def test_full_pass_equals_the_in_memory_residuals(geom, rec_path):
     sig = np.full(6, 1.5e-5)
     state = {"model": model, "cv_models": cv, "terms": ["backlash:L3"],
              "baseline": "hexview_nominal", "servo": ServoParams(rate_hz=2000.0),
-             "sigma_mm": sig, "sigma_at_rest_mm": [None] * 6, "dt": dt}
+             "sigma_mm": sig, "sigma_at_rest_mm": [None] * 6, "dt": dt,
+             "d2_trim_mm": np.full(6, 8e-5)}
     fold_rows = np.linspace(0, n, 6).astype(int)
     accs = [_full_pass(rec_path, rec.columns, geom, state, n, fold_rows,
                        LongSettings(chunk_rows=c), None) for c in (3001, 10 ** 7)]
@@ -141,6 +142,9 @@ def test_full_pass_equals_the_in_memory_residuals(geom, rec_path):
             assert acc.fw["backlash:L3"][k] == pytest.approx(np.sum((r[sl] / sig) ** 2),
                                                              rel=1e-9)
         np.testing.assert_allclose(acc.sha, np.sum(held ** 2, axis=0), rtol=1e-9)
+        d2 = np.diff(r, n=2, axis=0)  # the trimmed second-difference noise over every row
+        ref = [np.sqrt(np.mean(c[np.abs(c) <= 8e-5] ** 2) / 6.0) for c in d2.T]
+        np.testing.assert_allclose(acc.noise.sigma, ref, rtol=1e-9)
 
 
 def test_long_path_finds_what_the_in_memory_diagnosis_finds(tmp_path, rec_path, monkeypatch):
@@ -257,6 +261,8 @@ def test_a_term_the_whole_recording_does_not_support_is_dropped(geom, rec_path):
              "sigma_at_rest_mm": [None] * 6, "dt": 5e-4, "quantum_mm": 5e-5, "margin": 10.0,
              "base_words": "Servo baseline: test."}
     enc = {"_state": state, "mismatch": {},
+           "noise": {"sigma_from_second_differences_mm": [2.5e-5] * 6,
+                     "sigma_from_second_differences_rms_mm": [1.45e-5] * 6},
            "findings": [Finding("backlash", {"L1": 3e-4, "L3": 2e-3},
                                 {"L1": 1e-7, "L3": 1e-7}, [1, 3])],
            "candidates": [{"name": "backlash:L1", "selected": True},
@@ -271,3 +277,5 @@ def test_a_term_the_whole_recording_does_not_support_is_dropped(geom, rec_path):
     assert any("backlash:L1" in n_ for n_ in notes)
     assert enc["mismatch"]["legs"] == [3]
     assert enc["fit"]["rms_after"] < 1.05 * 1.45e-5
+    # the noise floor over every row agrees with the σ the fit used
+    np.testing.assert_allclose(enc["noise"]["sigma_every_row_mm"], 1.45e-5, rtol=0.05)

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hexview._stats import SecondDifferenceNoise
 from hexview.diagnose.honesty import CHANNEL_GATE, MIN_SHARE, explained_fraction, material
 from hexview.geometry import Geometry
 from hexview.kinematics import leg_lengths
@@ -431,7 +432,8 @@ class _FullPass:
     """Accumulators of the full pass (everything the verdict needs, nothing per row except a
     decimated copy for the plots and z² in bins for the time windows)."""
 
-    def __init__(self, n: int, folds: int, terms: list[str], fold_rows: np.ndarray) -> None:
+    def __init__(self, n: int, folds: int, terms: list[str], fold_rows: np.ndarray,
+                 trim_abs: np.ndarray | None = None) -> None:
         self.n = n
         self.z0, self.z1, self.zh = ZStats(n), ZStats(n), ZStats(n)
         self.fold_rows = fold_rows
@@ -449,6 +451,7 @@ class _FullPass:
         self.bt = np.full((nb, 2), np.nan)
         self.dec = max(1, n // 50_000)
         self.plot: dict[str, list] = {k: [] for k in ("t", "before", "after", "held_after")}
+        self.noise = SecondDifferenceNoise(trim_abs)
 
 
 def _full_pass(path: Path, names: list[str], geom: Geometry, state: dict, n: int,
@@ -462,7 +465,7 @@ def _full_pass(path: Path, names: list[str], geom: Geometry, state: dict, n: int
     has_cmd_l = all(k in names for k in CMD_LEGS)
     cols = ["t", *(CMD_LEGS if has_cmd_l else CMD_POSE), *MEAS_LEGS]
     lead = _lead_rows(model, dt, st)
-    acc = _FullPass(n, folds, terms, fold_rows)
+    acc = _FullPass(n, folds, terms, fold_rows, state.get("d2_trim_mm"))
     nominal = state["baseline"] == "hexview_nominal"
     if nominal:
         from hexview.sim import ideal_servo_response
@@ -499,6 +502,7 @@ def _full_pass(path: Path, names: list[str], geom: Geometry, state: dict, n: int
             return fit.predicted(mm, legs)[p:p + m] if terms else np.zeros((m, 6))
 
         r = meas - u
+        acc.noise.update(r)
         after = r - pred(model)
         held = np.empty_like(r)
         held_w = {tm: np.empty_like(r) for tm in terms}
@@ -691,6 +695,12 @@ def _confirm(path: Path, names: list[str], geom: Geometry, enc: dict, n: int,
 
     state = enc["_state"]
     margin = state["margin"]
+    noise = enc["noise"]
+    mad = np.asarray(noise["sigma_from_second_differences_mm"], float)
+    rms_w = np.asarray(noise.get("sigma_from_second_differences_rms_mm", mad), float)
+    # second differences beyond 6 robust scales (of the windows) are left out, as in
+    # noise.diff_noise_sigma_rms (whose scale is max(MAD, RMS/4) of the differences)
+    state["d2_trim_mm"] = 6.0 * np.sqrt(6.0) * np.maximum(mad, 0.25 * rms_w)
     dropped_here: dict[str, str] = {}
     while True:
         acc = _full_pass(path, names, geom, state, n, fold_rows, st, progress)
@@ -785,6 +795,12 @@ def _confirm(path: Path, names: list[str], geom: Geometry, enc: dict, n: int,
     if dropped_here:
         notes.append("on the whole recording the encoder terms " + ", ".join(dropped_here)
                      + " of the windows' fit did not pass the held-out rule and were dropped.")
+    # the noise floor over every row (trimmed RMS of second differences; the MAD has no
+    # streaming form): a check that the windows' σ, used for the fit, holds everywhere
+    rms_all = acc.noise.sigma
+    sig_all = np.maximum(np.minimum(mad, rms_all), q / np.sqrt(12.0)) if q > 0 else rms_all
+    noise["sigma_every_row_mm"] = np.maximum(sig_all, 1e-7).tolist()
+    noise["sigma_from_second_differences_rms_every_row_mm"] = rms_all.tolist()
     p = {k: np.concatenate(v) for k, v in acc.plot.items()}
     enc["plot_data"] = {**p, "sigma": sig, "windows": windows, "channels": list(LEGS),
                         "units": "mm"}
