@@ -138,12 +138,19 @@ def recording_columns(controller: ControllerAdapter) -> list[str]:
 
 class _BackgroundWriter:
     """Feeds a :class:`RecordingWriter` from a queue in its own thread, so that a block's
-    fsync never delays a setpoint. ``close()`` drains the queue and closes the file."""
+    fsync never delays a setpoint. Rows reach the writer a block (``batch_rows``) at a time,
+    the unit the writer makes durable anyway: one call and one set of column arrays per
+    block instead of per row, which keeps a Parquet writer's pending row group compact.
+    ``close()`` drains the queue and closes the file."""
 
-    def __init__(self, writer: RecordingWriter) -> None:
+    def __init__(self, writer: RecordingWriter, batch_rows: int = 1,
+                 max_rows: int = 65_536) -> None:
         self.writer = writer
+        self.batch_rows = max(1, int(batch_rows))
         self.error: BaseException | None = None
-        self._q: queue.Queue = queue.Queue()
+        # bounded, so a stream faster than the disk (the simulator) waits instead of
+        # piling rows up in memory for the whole stream
+        self._q: queue.Queue = queue.Queue(maxsize=max(max_rows, 2 * self.batch_rows))
         self._thread = threading.Thread(target=self._run, name="hexview-recorder", daemon=True)
         self._thread.start()
 
@@ -153,14 +160,19 @@ class _BackgroundWriter:
         self._q.put(row)
 
     def _run(self) -> None:
+        batch: list[list[object]] = []
         while True:
             row = self._q.get()
+            if row is not None:
+                batch.append(row)
+            if batch and (row is None or len(batch) >= self.batch_rows):
+                try:
+                    self.writer.write(batch)
+                except BaseException as exc:  # noqa: BLE001 - reported to the streaming loop
+                    self.error = exc
+                batch = []
             if row is None:
                 break
-            try:
-                self.writer.write([row])
-            except BaseException as exc:  # noqa: BLE001 - reported to the streaming loop
-                self.error = exc
 
     def close(self) -> None:
         self._q.put(None)
@@ -252,6 +264,9 @@ class Streamer:
         Rows per fsync'ed block of the recording; default one second of rows.
     feedback_every : int
         Read feedback every this many setpoints (1 = each).
+    progress : callable(sent, planned), optional
+        Called every ``block_rows`` setpoints (default: one second of trajectory time), e.g.
+        to update a progress bar; it must be quick.
     """
 
     def __init__(
@@ -264,8 +279,10 @@ class Streamer:
         watchdog_timeout: float | None = None,
         block_rows: int | None = None,
         feedback_every: int = 1,
+        progress: Callable[[int, int], None] | None = None,
     ) -> None:
         self.controller = controller
+        self.progress = progress
         self.rate_hz = float(rate_hz)
         self.out = None if out is None else Path(out)
         self.metadata = dict(metadata or {})
@@ -297,7 +314,8 @@ class Streamer:
                 **self.metadata,
             }
             writer = _BackgroundWriter(
-                RecordingWriter(self.out, cols, meta, block_rows=self.block_rows))
+                RecordingWriter(self.out, cols, meta, block_rows=self.block_rows),
+                batch_rows=self.block_rows)
         width = len(cols)
         has_ext = "ext_x" in cols
         sent = 0
@@ -314,7 +332,21 @@ class Streamer:
             ctl._guard(lambda: ctl._begin_stream(self.rate_hz))
             if self.watchdog_timeout > 0:
                 dog = Watchdog(ctl, self.watchdog_timeout, on_trip=self._wake.set).start()
-            for k, (t, pose) in enumerate(source):
+            setpoints = iter(source)
+            k = -1
+            while True:
+                k += 1
+                try:
+                    t, pose = next(setpoints)
+                except StopIteration:
+                    break
+                except (ControllerFault, KeyboardInterrupt):
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a lazy source (a file) failed
+                    # stop the machine where it is: nothing unchecked is sent, and a stream
+                    # that just stops sending would leave a buffered path (ACS) running
+                    fault = ctl.trip(FaultKind.SOURCE_ERROR, str(exc), index=k)
+                    break
                 pose = np.asarray(pose, dtype=float)
                 if ctl.fault is not None:
                     break
@@ -340,6 +372,8 @@ class Streamer:
                 last_row = row
                 if writer is not None:
                     writer.write(row)
+                if self.progress is not None and sent % self.block_rows == 0:
+                    self.progress(sent, planned or sent)
             if ctl.fault is None:
                 ctl._guard(ctl._end_stream)
         except ControllerFault as exc:
@@ -414,6 +448,7 @@ def stream_trajectory(
     block_rows: int | None = None,
     feedback_every: int = 1,
     streamer: Streamer | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> StreamResult:
     """Stream a validated trajectory to a connected adapter and record it.
 
@@ -422,13 +457,18 @@ def stream_trajectory(
     controller : ControllerAdapter
         Connected, no latched fault; the machine must be at the trajectory's first pose
         (see :func:`approach`).
-    validated : hexview.trajectory.ValidatedTrajectory
-        The only accepted input; must be ``feasible``.
+    validated : hexview.trajectory.ValidatedTrajectory or hexview.trajectory.CertifiedFile
+        The only accepted inputs; must be ``feasible``. A ``CertifiedFile`` (from
+        :func:`~hexview.trajectory.certify_file`) is read lazily, chunk by chunk, in memory
+        that does not depend on its length; each chunk is streamed only after its digest
+        matched the certified one, and a file changed after certification is refused before
+        the stream starts (size or mtime) or ends it with a ``source_error`` fault at the
+        first changed chunk, before any of that chunk's setpoints is sent.
     rate_hz : float, Hz
         Setpoint rate (PI over TCP: 20–100 Hz; the simulator: its servo rate or a divisor).
     out : path, optional
-        Recording CSV (DESIGN.md §3).
-    metadata, realtime, watchdog_timeout, block_rows, feedback_every
+        Recording CSV or Parquet (DESIGN.md §3).
+    metadata, realtime, watchdog_timeout, block_rows, feedback_every, progress
         See :class:`Streamer`.
     streamer : Streamer, optional
         A pre-built streamer (to e-stop it from another thread); overrides the options above.
@@ -442,29 +482,44 @@ def stream_trajectory(
     Raises
     ------
     TypeError
-        If ``validated`` is not a ValidatedTrajectory.
+        If ``validated`` is neither a ValidatedTrajectory nor a CertifiedFile.
     ValueError
         (``InfeasibleTrajectoryError``) if it is infeasible or was validated for another
-        geometry than the adapter's.
+        geometry than the adapter's; (``TrajectoryFileChangedError``) if a certified file
+        changed.
     ControllerFault
         If the adapter has a latched fault or is not connected before the stream starts.
     """
-    vt_type = _validated_type()
-    if not isinstance(validated, vt_type):
+    from hexview.trajectory import CertifiedFile
+
+    is_file = isinstance(validated, CertifiedFile)
+    if not (is_file or isinstance(validated, _validated_type())):
         raise TypeError(
-            f"stream needs a hexview.trajectory.ValidatedTrajectory (from validate()), got "
-            f"{type(validated).__name__}"
+            f"stream needs a hexview.trajectory.ValidatedTrajectory (from certify()) or a "
+            f"CertifiedFile (from certify_file()), got {type(validated).__name__}"
         )
-    # raises InfeasibleTrajectoryError (a ValueError) when infeasible or validated for
-    # another geometry than the adapter's
+    # raises InfeasibleTrajectoryError (a ValueError) when infeasible, validated for another
+    # geometry than the adapter's, or (a certified file) changed since
     validated.require_feasible(controller.geometry)
     controller._require_motion_allowed()
-    traj = validated.trajectory
-    tt, poses = resample(traj.t, traj.poses, rate_hz)
-    controller.checker.check_static(poses[0])  # early, clear refusal (and JIT warm-up)
+    if is_file:
+        from hexview.controllers._chunked import FileSetpoints
+
+        controller.checker.check_static(validated.first_pose)  # early, clear refusal
+        setpoints = FileSetpoints(validated, rate_hz)  # reads the first chunk (or raises)
+        source, planned, close = iter(setpoints), setpoints.count, setpoints.close
+    else:
+        traj = validated.trajectory
+        tt, poses = resample(traj.t, traj.poses, rate_hz)
+        controller.checker.check_static(poses[0])  # early, clear refusal (and JIT warm-up)
+        source, planned, close = zip(tt, poses, strict=True), len(tt), None
     s = streamer or Streamer(controller, rate_hz, out, metadata, realtime, watchdog_timeout,
-                             block_rows, feedback_every)
-    return s.run(zip(tt, poses, strict=True), planned=len(tt))
+                             block_rows, feedback_every, progress)
+    try:
+        return s.run(source, planned=planned)
+    finally:
+        if close is not None:
+            close()
 
 
 class StreamHandle:
