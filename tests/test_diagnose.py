@@ -84,7 +84,7 @@ def test_joint_columns_match_finite_differences(geom):
     rng = np.random.default_rng(0)
     ext = rng.uniform(-1, 1, (5, 6)) * [10, 10, 5, 3, 3, 3]
     meas = leg_lengths(geom, ext)
-    cols = survey_columns(geom, ext, meas, np.arange(5.0), np.zeros(5), np.zeros(3), 10.0)
+    cols = survey_columns(geom, ext, meas, np.arange(5.0), np.zeros(5), np.zeros(3), [10.0])
     h = 1e-4
     for key, side in (("joint_position:base2", "base"), ("joint_position:platform5", "platform")):
         j = int(key[-1]) - 1

@@ -16,6 +16,7 @@ Parameters describe the real machine relative to the nominal model (DESIGN.md §
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -351,53 +352,82 @@ def thermal_profile(t: np.ndarray, tau: float) -> np.ndarray:
 
 
 def survey_columns(geom: Geometry, ext: np.ndarray, meas: np.ndarray, t: np.ndarray,
-                   payload_kg: np.ndarray, com_mm: np.ndarray, thermal_tau: float
+                   payload_kg: np.ndarray, com_mm: np.ndarray, taus: Sequence[float], *,
+                   directions: np.ndarray | None = None, hysteresis_legs: Iterable[int] = (),
+                   cyclic_periods: dict[int, float] | None = None, loaded: bool | None = None
                    ) -> dict[str, tuple[str, str, list[str], np.ndarray]]:
-    """Leg-space columns ``∂r/∂θ`` of the survey residual ``r = IK(nominal, ext) − meas``.
+    """Leg-space columns ``∂r/∂θ`` of the external-pose residual ``r = IK(nominal, ext) − meas``.
 
     With the real leg ``L_real = meas + ΔL(θ)`` and the real geometry ``g + δ``,
     ``IK(g + δ, ext) = L_real`` gives ``r ≈ ΔL(θ) − (∂IK/∂g)·δ``. All columns are linear in
-    their parameters (compliance in 1/k, thermal drift in the strain at a given tau).
+    their parameters (compliance in 1/k, thermal drift in the strain at each tau, a cyclic
+    error in its cosine and sine at a given period). Which groups exist can be decided on a
+    whole recording and these rows be one chunk of it (``hysteresis_legs``, ``loaded``).
+
+    Parameters
+    ----------
+    ext : (n, 6) mm/deg; meas : (n, 6) mm; t : (n,) s; payload_kg : (n,) kg
+    com_mm : (3,) mm, platform frame
+    taus : thermal time constants (s), one group ``thermal_drift:tau{k}`` each
+    directions : (n, 6), optional
+        Each leg's last move direction (+1/−1): the approach-hysteresis columns.
+    hysteresis_legs : legs (0-based) that get an approach-hysteresis group
+    cyclic_periods : {leg (0-based): period mm} of the cyclic-error groups
+    loaded : whether a compliance group exists (default: any payload on these rows)
 
     Returns
     -------
     dict
-        group label → (effect name, group description, parameter keys, columns (N, 6, k)).
+        group label → (effect name, group description, parameter keys, columns (n, 6, k)).
     """
     n = ext.shape[0]
     lv = leg_vectors(geom, ext)
-    u = lv / np.linalg.norm(lv, axis=-1, keepdims=True)  # (N, 6, 3)
+    lengths = np.linalg.norm(lv, axis=-1)
+    u = lv / lengths[..., None]  # (n, 6, 3)
     rot = rotation_from_angles(ext[:, 3:])
     groups: dict[str, tuple[str, str, list[str], np.ndarray]] = {}
-    eye = np.eye(6)
     home = geom.home_lengths
+    hyst = set(hysteresis_legs) if directions is not None else set()
+    cyclic = cyclic_periods or {}
     for i in range(6):
-        col = np.broadcast_to(eye[i], (n, 6))[..., None].copy()
-        groups[f"leg_offset:L{i + 1}"] = ("leg_offset", f"leg {i + 1}", [f"L{i + 1}"], col)
+        leg = f"L{i + 1}"
+        col = np.zeros((n, 6, 1))
+        col[:, i, 0] = 1.0
+        groups[f"leg_offset:{leg}"] = ("leg_offset", f"leg {i + 1}", [leg], col)
         sc = np.zeros((n, 6, 1))
         sc[:, i, 0] = (meas[:, i] - home[i]) * 1e-6
-        groups[f"leg_scale:L{i + 1}"] = ("leg_scale", f"leg {i + 1}", [f"L{i + 1}"], sc)
+        groups[f"leg_scale:{leg}"] = ("leg_scale", f"leg {i + 1}", [leg], sc)
+        if i in hyst:
+            hy = np.zeros((n, 6, 1))
+            hy[:, i, 0] = -0.5 * directions[:, i]  # real = encoder − w/2 after moving up
+            groups[f"approach_hysteresis:{leg}"] = ("approach_hysteresis", f"leg {i + 1}",
+                                                    [leg], hy)
+        if i in cyclic:
+            ph = 2 * np.pi * (meas[:, i] - home[i]) / cyclic[i]
+            cy = np.zeros((n, 6, 2))
+            cy[:, i, 0], cy[:, i, 1] = np.cos(ph), np.sin(ph)
+            groups[f"cyclic_error:{leg}"] = ("cyclic_error", f"leg {i + 1}",
+                                             [f"{leg}_cos", f"{leg}_sin"], cy)
     for j in range(6):
         # base joint moves by d (base frame): leg vector changes by -d, dL = -u·d; r = -dL
         cb = np.zeros((n, 6, 3))
         cb[:, j, :] = u[:, j, :]
         groups[f"joint_position:base{j + 1}"] = (
-            "joint_position", f"base joint {j + 1}",
-            [f"base{j + 1}_d{a}" for a in "xyz"], cb)
+            "joint_position", f"base joint {j + 1}", [f"base{j + 1}_d{a}" for a in "xyz"], cb)
         # platform joint moves by d (platform frame): dL = (R d)·u = d·(Rᵀu); r = -dL
         cp = np.zeros((n, 6, 3))
         cp[:, j, :] = -np.einsum("nkj,nk->nj", rot, u[:, j, :])
         groups[f"joint_position:platform{j + 1}"] = (
             "joint_position", f"platform joint {j + 1}",
             [f"platform{j + 1}_d{a}" for a in "xyz"], cp)
-    if np.any(np.asarray(payload_kg) > 0):
+    if np.any(np.asarray(payload_kg) > 0) if loaded is None else loaded:
         f = leg_forces(geom, ext, payload_kg, com_mm)
         # ΔL = f / (k N/µm) µm = f·1e-3 / k mm; parameter c = 1/k
         groups["compliance"] = ("compliance", "all legs", ["compliance_um_per_N"],
                                 (f * 1e-3)[..., None])
-    lengths = np.linalg.norm(lv, axis=-1)
-    groups["thermal_drift"] = ("thermal_drift", "all legs", ["strain"],
-                               (thermal_profile(t, thermal_tau)[:, None] * lengths)[..., None])
+    for k, tau in enumerate(taus):
+        groups[f"thermal_drift:tau{k}"] = ("thermal_drift", "all legs", ["strain"],
+                                           (thermal_profile(t, tau)[:, None] * lengths)[..., None])
     return groups
 
 

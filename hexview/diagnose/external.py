@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hexview.diagnose.effects import EFFECTS, leg_forces, thermal_profile
+from hexview.diagnose.calibration import calibrate_null, solve_gram
+from hexview.diagnose.effects import EFFECTS, survey_columns, thermal_profile
 from hexview.diagnose.gram import FoldGram
 from hexview.diagnose.honesty import (
     CHANNEL_GATE,
@@ -33,7 +34,7 @@ from hexview.diagnose.noise import autocorr_inflation, excess_z, long_run_inflat
 from hexview.diagnose.result import Finding
 from hexview.diagnose.signature import Candidate, prediction_mm, search
 from hexview.geometry import Geometry
-from hexview.kinematics import jacobian, leg_lengths, leg_vectors, rotation_from_angles
+from hexview.kinematics import jacobian, leg_lengths, leg_vectors
 
 __all__ = ["analyse_external", "approach_directions"]
 
@@ -44,6 +45,9 @@ NOISE_ROWS = 6000  # rows used to estimate the metrology noise covariance
 MIN_ROWS = 20  # fewer ext rows: the excess is reported, no effect is fitted
 MIN_GAIN = 0.01  # smallest mean-square gain per observation, in noise variances (as tracking)
 N_PERIODS = 600  # scan grid of the cyclic-error period (look-elsewhere charged)
+#: the noise covariance is estimated on fewer degrees of freedom than this: the tests' null
+#: distribution is simulated (calibration.py) instead of taken from χ² theory
+CALIBRATE_BELOW_DOF = 300
 
 
 def approach_directions(legs: np.ndarray, start: np.ndarray | None = None,
@@ -68,60 +72,6 @@ def approach_directions(legs: np.ndarray, start: np.ndarray | None = None,
     return out
 
 
-def _leg_columns(geom: Geometry, ext: np.ndarray, meas: np.ndarray, t: np.ndarray,
-                 payload: np.ndarray, com: np.ndarray, taus: np.ndarray,
-                 dirs: np.ndarray | None, cyclic: dict[int, float], hyst_legs: set[int],
-                 loaded: bool) -> dict[str, tuple[str, str, list[str], np.ndarray]]:
-    """Leg-space columns ``∂r/∂θ`` of every candidate group for these rows (see
-    :func:`hexview.diagnose.effects.survey_columns`, which these extend). Which groups exist
-    is decided on the whole recording (``hyst_legs``, ``loaded``), not per chunk."""
-    n = ext.shape[0]
-    lv = leg_vectors(geom, ext)
-    lengths = np.linalg.norm(lv, axis=-1)
-    u = lv / lengths[..., None]
-    rot = rotation_from_angles(ext[:, 3:])
-    groups: dict[str, tuple[str, str, list[str], np.ndarray]] = {}
-    home = geom.home_lengths
-    for i in range(6):
-        leg = f"L{i + 1}"
-        col = np.zeros((n, 6, 1))
-        col[:, i, 0] = 1.0
-        groups[f"leg_offset:{leg}"] = ("leg_offset", f"leg {i + 1}", [leg], col)
-        sc = np.zeros((n, 6, 1))
-        sc[:, i, 0] = (meas[:, i] - home[i]) * 1e-6
-        groups[f"leg_scale:{leg}"] = ("leg_scale", f"leg {i + 1}", [leg], sc)
-        if dirs is not None and i in hyst_legs:
-            hy = np.zeros((n, 6, 1))
-            hy[:, i, 0] = -0.5 * dirs[:, i]  # real = encoder − w/2 after moving up
-            groups[f"approach_hysteresis:{leg}"] = ("approach_hysteresis", f"leg {i + 1}",
-                                                    [leg], hy)
-        if i in cyclic:
-            p = cyclic[i]
-            ph = 2 * np.pi * (meas[:, i] - home[i]) / p
-            cy = np.zeros((n, 6, 2))
-            cy[:, i, 0], cy[:, i, 1] = np.cos(ph), np.sin(ph)
-            groups[f"cyclic_error:{leg}"] = ("cyclic_error", f"leg {i + 1}",
-                                             [f"{leg}_cos", f"{leg}_sin"], cy)
-    for j in range(6):
-        cb = np.zeros((n, 6, 3))
-        cb[:, j, :] = u[:, j, :]
-        groups[f"joint_position:base{j + 1}"] = (
-            "joint_position", f"base joint {j + 1}", [f"base{j + 1}_d{a}" for a in "xyz"], cb)
-        cp = np.zeros((n, 6, 3))
-        cp[:, j, :] = -np.einsum("nkj,nk->nj", rot, u[:, j, :])
-        groups[f"joint_position:platform{j + 1}"] = (
-            "joint_position", f"platform joint {j + 1}",
-            [f"platform{j + 1}_d{a}" for a in "xyz"], cp)
-    if loaded:
-        f = leg_forces(geom, ext, payload, com)
-        groups["compliance"] = ("compliance", "all legs", ["compliance_um_per_N"],
-                                (f * 1e-3)[..., None])
-    for k, tau in enumerate(taus):
-        groups[f"thermal_drift:tau{k}"] = ("thermal_drift", "all legs", ["strain"],
-                                           (thermal_profile(t, tau)[:, None] * lengths)[..., None])
-    return groups
-
-
 def _budget(labels: list[str], widths: dict[str, int], n: int) -> tuple[list[str], list[str]]:
     """The candidate groups this many rows can support: every group's parameters together
     at most a third of the 6·n observations (so that the saturated model still estimates the
@@ -143,6 +93,128 @@ def _budget(labels: list[str], widths: dict[str, int], n: int) -> tuple[list[str
     return keep, out
 
 
+def _metrology_cov(a_sat: np.ndarray, e0: np.ndarray, shapes: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Covariance (6, 6) of the pose-space residual ``e0`` (m, 6) left by the saturated model
+    ``a_sat`` (m, 6, p), raised by one standard error of a variance estimate, and the
+    kurtosis that set the raise. Leading batch dimensions are allowed (the null calibration
+    estimates hundreds at once, by this same code).
+
+    With ``shapes`` (k, 6, 6) the covariance is a non-negative combination of them (fitted
+    to the residual's in the metric of the current estimate) instead of a free 6×6 matrix:
+    on few rows, a free matrix is too small in some directions (its smallest eigenvalues are
+    biased low), which inflates every test along them.
+    """
+    from scipy.optimize import nnls
+
+    m, _, p = a_sat.shape[-3:]
+    batch = e0.shape[:-2]
+    dof = max(2.0, m - p / 6.0)
+    cov = np.maximum(np.var(e0, axis=-2), 1e-24)[..., None] * np.eye(6)
+    kurt = np.full(batch, 3.0)
+    for _ in range(3):
+        chol = np.linalg.cholesky(cov)
+        linv = np.linalg.inv(chol)
+        a = (linv[..., None, :, :] @ a_sat).reshape(*batch, m * 6, p)
+        b = (e0 @ linv.swapaxes(-1, -2)).reshape(*batch, m * 6)
+        at = a.swapaxes(-1, -2)
+        coef = solve_gram(at @ a, (at @ b[..., None])[..., 0])
+        rw = (b - (a @ coef[..., None])[..., 0]).reshape(*batch, m, 6)
+        # raised by one standard error of the variance estimate, whose size depends on the
+        # noise's kurtosis (3 for Gaussian noise; heavy-tailed metrology makes it larger)
+        zs = rw / np.maximum(rw.std(axis=-2, keepdims=True), 1e-300)
+        kurt = np.maximum(3.0, np.mean(zs ** 4, axis=(-2, -1)))
+        raise_ = (1.0 + np.sqrt((kurt - 1.0) / dof))[..., None, None]
+        if shapes is None:
+            res = rw @ chol.swapaxes(-1, -2)
+            cov = res.swapaxes(-1, -2) @ res / dof * raise_ + np.eye(6) * 1e-24
+            continue
+        s_w = rw.swapaxes(-1, -2) @ rw / dof * raise_  # whitened: ≈ I when cov is right
+        b_w = linv[..., None, :, :] @ shapes @ linv[..., None, :, :].swapaxes(-1, -2)
+        s_w, b_w = s_w.reshape(-1, 36), b_w.reshape(-1, len(shapes), 36)
+        theta = np.stack([nnls(bw.T, sw)[0] for bw, sw in zip(b_w, s_w, strict=True)])
+        cov = (np.einsum("bk,kij->bij", theta, shapes).reshape(*batch, 6, 6)
+               + np.eye(6) * 1e-24)
+    return cov, kurt
+
+
+def noise_shapes(jinv: np.ndarray) -> np.ndarray:
+    """The covariance shapes (12, 6, 6) of the pose-space residual: metrology noise
+    independent per pose axis, and encoder noise independent per leg (mapped by the rows'
+    inverse Jacobians ``jinv`` (m, 6, 6), averaged: they vary by a few % over a workspace)."""
+    axes = np.einsum("ai,aj->aij", np.eye(6), np.eye(6))
+    legs = np.einsum("nia,nja->aij", jinv, jinv) / len(jinv)
+    return np.concatenate([axes, legs])
+
+
+def _null_design(geom: Geometry, ext: np.ndarray, meas: np.ndarray, g: dict,
+                 labels: list[str], cyclic: dict[int, float]):  # noqa: ANN202 - a Design
+    """The pose-space columns for simulated noises (:func:`calibrate_null`): every group as
+    on the data, except that each cyclic error's period is rescanned on the noise (on a grid
+    four times finer than the data's, which stands in for the data's local refinement)."""
+    fixed = {k: g[k][3] for k in labels}
+    cyc = [k for k in labels if k.startswith("cyclic_error:")]
+    if not cyc:
+        return lambda e: fixed
+    jac = jacobian(geom, ext)
+    jinv = np.linalg.inv(jac)
+    home = geom.home_lengths
+    scans = {}
+    for k in cyc:  # the travel is the same in every replica: the grid's sines are reused
+        i = int(k[-1]) - 1
+        x = meas[:, i] - home[i]
+        base = np.column_stack([np.ones_like(x), x])
+        grid = _cyclic_grid(float(np.ptp(x)), 4 * N_PERIODS)
+        ph = 2 * np.pi * x[None, :] / grid[:, None]
+        c, s = np.cos(ph), np.sin(ph)
+        cc, ss, cs = (c * c).sum(1), (s * s).sum(1), (c * s).sum(1)
+        det = np.maximum(cc * ss - cs * cs, 1e-300)
+        scans[k] = (i, base @ np.linalg.pinv(base), c, s, cc, ss, cs, det)
+
+    def design(e: np.ndarray) -> dict[str, np.ndarray]:
+        r = np.einsum("nij,bnj->bni", jac, e)
+        out = dict(fixed)
+        for k, (i, proj, c, s, cc, ss, cs, det) in scans.items():
+            ri = r[:, :, i] - r[:, :, i] @ proj.T  # offset and scale removed
+            cr, sr = ri @ c.T, ri @ s.T  # (b, periods)
+            j = np.argmax((ss * cr * cr - 2 * cs * cr * sr + cc * sr * sr) / det, axis=1)
+            col = np.zeros((len(e), len(jac), 6, 2))
+            col[:, :, i, 0], col[:, :, i, 1] = c[j], s[j]
+            out[k] = np.einsum("nij,bnjk->bnik", jinv, col)
+        return out
+
+    return design
+
+
+def _cyclic_grid(span: float, n_periods: int) -> np.ndarray:
+    """Periods (mm) scanned for a cyclic error over a travel of ``span`` mm: fine enough that
+    the phase drifts by less than a quarter turn across the travel between neighbours."""
+    return np.geomspace(max(span / 400, 2e-3), span / 2.0, n_periods)
+
+
+def _detrended(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    base = np.column_stack([np.ones_like(x), x])
+    return r - base @ np.linalg.lstsq(base, r, rcond=None)[0]
+
+
+def _cyclic_gains(x: np.ndarray, r: np.ndarray, periods: np.ndarray,
+                  block: int = 1_000_000) -> np.ndarray:
+    """Residual sum of squares removed from ``r`` by a cosine and sine of each period in the
+    travel ``x`` (the 2×2 normal equations solved for all periods at once, in blocks)."""
+    out = np.empty(len(periods))
+    step = max(1, block // max(len(x), 1))
+    for a in range(0, len(periods), step):
+        ph = 2 * np.pi * x[None, :] / periods[a:a + step, None]
+        c, s = np.cos(ph), np.sin(ph)
+        cc, ss, cs = (c * c).sum(1), (s * s).sum(1), (c * s).sum(1)
+        cr, sr = c @ r, s @ r
+        det = cc * ss - cs * cs
+        ok = det > 1e-12 * np.maximum(cc * ss, 1e-300)
+        out[a:a + step] = np.where(ok, (ss * cr * cr - 2 * cs * cr * sr + cc * sr * sr)
+                                   / np.where(ok, det, 1.0), 0.0)
+    return out
+
+
 def _scan_cyclic(r: np.ndarray, meas: np.ndarray, home: np.ndarray, n_periods: int,
                  max_rows: int = 20_000) -> dict[int, float]:
     """Best period per leg of a cyclic error in the leg-space residual (offset and scale
@@ -157,17 +229,15 @@ def _scan_cyclic(r: np.ndarray, meas: np.ndarray, home: np.ndarray, n_periods: i
         span = float(np.ptp(x))
         if span <= 0 or len(x) < 12:
             continue
-        base = np.column_stack([np.ones_like(x), x])
-        ri = r[rows, i] - base @ np.linalg.lstsq(base, r[rows, i], rcond=None)[0]
+        ri = _detrended(x, r[rows, i])
 
         def gain(p: float, x: np.ndarray = x, ri: np.ndarray = ri) -> float:
             a = np.column_stack([np.cos(2 * np.pi * x / p), np.sin(2 * np.pi * x / p)])
             c = np.linalg.lstsq(a, ri, rcond=None)[0]
             return float(ri @ (a @ c))
 
-        lo, hi = max(span / 400, 2e-3), span / 2.0
-        grid = np.geomspace(lo, hi, n_periods)
-        g = np.array([gain(p) for p in grid])
+        grid = _cyclic_grid(span, n_periods)
+        g = _cyclic_gains(x, ri, grid)
         k = int(np.argmax(g))
         a_, b_ = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
         opt = minimize_scalar(lambda p: -gain(p), bounds=(a_, b_), method="bounded",
@@ -221,9 +291,9 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     loaded = bool(np.any(payload > 0))
 
     def columns(sl) -> tuple[dict, np.ndarray]:
-        g = _leg_columns(geom, ext[sl], meas[sl], t[sl], payload[sl], com, taus,
-                         None if dirs_used is None else dirs_used[sl], cyclic, hyst_legs,
-                         loaded)
+        g = survey_columns(geom, ext[sl], meas[sl], t[sl], payload[sl], com, taus,
+                           directions=None if dirs_used is None else dirs_used[sl],
+                           hysteresis_legs=hyst_legs, cyclic_periods=cyclic, loaded=loaded)
         jinv = np.linalg.inv(jacobian(geom, ext[sl]))
         pose = {k: np.einsum("nij,njk->nik", jinv, v[3]) for k, v in g.items()}
         e0 = np.einsum("nij,nj->ni", jinv, r[sl])
@@ -245,28 +315,33 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     gs, e0s = columns(sub)
     sat = [k for k in labels if not k.startswith("thermal_drift:") or k.endswith("tau3")]
     p_sat = sum(widths[k] for k in sat)
-    cov_pose = np.diag(np.maximum(np.var(e0s, axis=0), 1e-24))
     m = len(sub)
-    dof = max(2.0, m - p_sat / 6.0)
     a_sat_raw = np.concatenate([gs[k][3] for k in sat], axis=2)  # (m, 6, p)
-    kurt = 3.0
-    for _ in range(3):
-        chol = np.linalg.cholesky(cov_pose)
-        linv = np.linalg.inv(chol)
-        a = np.einsum("ij,njk->nik", linv, a_sat_raw).reshape(m * 6, -1)
-        b = np.einsum("ij,nj->ni", linv, e0s).ravel()
-        coef = np.linalg.lstsq(a, b, rcond=1e-10)[0]
-        rw = (b - a @ coef).reshape(m, 6)
-        res = np.einsum("ij,nj->ni", chol, rw)
-        # raised by one standard error of the variance estimate, whose size depends on the
-        # noise's kurtosis (3 for Gaussian noise; heavy-tailed metrology makes it larger)
-        zs = rw / np.maximum(rw.std(axis=0), 1e-300)
-        kurt = max(3.0, float(np.mean(zs ** 4)))
-        cov_pose = (res.T @ res / dof * (1.0 + np.sqrt((kurt - 1.0) / dof))
-                    + np.eye(6) * 1e-24)
+    # few rows: a structured covariance (12 variances) instead of a free one (21 entries)
+    few = m - p_sat / 6.0 < CALIBRATE_BELOW_DOF
+    shapes = noise_shapes(np.linalg.inv(jacobian(geom, ext[sub]))) if few else None
+    cov_pose, kurt = _metrology_cov(a_sat_raw, e0s, shapes)
+    kurt = float(kurt)
     chol = np.linalg.cholesky(cov_pose)
     linv = np.linalg.inv(chol)
     sig = np.sqrt(np.diag(cov_pose))
+
+    def charge(k: str, inflation: float) -> float:
+        extra = 2.0 * np.log(N_PERIODS) if k.startswith("cyclic_error:") else 0.0
+        return widths[k] * np.log(6 * n / inflation) + extra
+
+    # -- few rows: the tests' null distribution is simulated (calibration.py) -------------
+    cal = None
+    if few and m == n:
+        cal = calibrate_null(n, labels, sat, _null_design(geom, ext, meas, gs, labels, cyclic),
+                             lambda a, e: _metrology_cov(a, e, shapes)[0], cov_pose, charge,
+                             margin)
+        margin = cal.margin
+
+    def sigma_of(raw: float, axis: int | None = None) -> float:
+        if cal is None:
+            return raw
+        return cal.sigma(raw) if axis is None else cal.axis_sigma(raw, axis)
 
     # -- one pass: whitened, Huber-weighted Gram matrices per time-blocked fold ------------
     # rows whose saturated residual is an outlier of the metrology (heavy-tailed noise: a
@@ -320,8 +395,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     infl = long_run_inflation(res_sat)
 
     def penalty(k: str) -> float:
-        extra = 2.0 * np.log(N_PERIODS) if k.startswith("cyclic_error:") else 0.0
-        return widths[k] * np.log(n_obs / infl) + extra
+        return charge(k, infl)
 
     def bic(keys: list[str]) -> float:
         return rss(keys) / infl + sum(penalty(k) for k in keys)
@@ -370,9 +444,9 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         dropped = {k: f"only {n} rows with ext (at least {MIN_ROWS} are needed to estimate the "
                       "metrology noise and fit effects)" for k in sel}
         sel = []
-    if sel and excess_z(z0, infl) < CHANNEL_GATE:
+    if sel and sigma_of(excess_z(z0, infl)) < CHANNEL_GATE:
         # the channel shows no excess over its noise as a whole: nothing is reported
-        dropped = {k: f"the channel's excess ({excess_z(z0, infl):.2g} σ) is below "
+        dropped = {k: f"the channel's excess ({sigma_of(excess_z(z0, infl)):.2g} σ) is below "
                       f"{CHANNEL_GATE:g} σ" for k in sel}
         sel = []
     changed = True
@@ -432,7 +506,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     # -- signature search on what is left ------------------------------------------------
     unmodelled: list = []
     jinv_all = None
-    if signature and excess_z(z_after, infl) > 5.0:
+    if signature and sigma_of(excess_z(z_after, infl)) > 5.0:
         jinv_all = np.linalg.inv(jacobian(geom, ext))
 
         sw_all = np.sqrt(weight)[:, None]
@@ -524,10 +598,10 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         findings.append(_unmodelled_finding(tm, "ext"))
 
     # -- localisation and the verdict ----------------------------------------------------
-    ax_ex = [excess_z(z0[:, a], infl) for a in range(6)]
+    ax_ex = [sigma_of(excess_z(z0[:, a], infl), a) for a in range(6)]
     flagged = [AXES[a] for a in range(6) if ax_ex[a] > 5.0 and np.mean(z0[:, a] ** 2) > 1.2]
-    total_ex = excess_z(z0, infl)
-    left_ex = excess_z(z_after, infl)
+    total_ex = sigma_of(excess_z(z0, infl))
+    left_ex = sigma_of(excess_z(z_after, infl))
     frac = explained_fraction(held_before, float(np.sum(z_after ** 2)) if unmodelled
                               else held_sel, n_obs)
     detected = bool(findings) or bool(flagged) or total_ex > 5.0
