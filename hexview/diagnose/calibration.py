@@ -31,10 +31,10 @@ from threadpoolctl import threadpool_limits
 __all__ = ["NullCalibration", "QUANTILE", "REPLICAS", "calibrate_null", "inflation_batch",
            "solve_gram"]
 
-#: replicas of the simulated null (the margin is their 1 % point: the 5th most extreme)
-REPLICAS = 500
+#: replicas of the simulated null (the margin is their 0.5 % point: the 5th most extreme)
+REPLICAS = 1000
 #: probability, under noise alone, that the best candidate beats the calibrated margin
-QUANTILE = 0.01
+QUANTILE = 0.005
 
 #: (label → pose-space columns (b, m, 6, w) or (m, 6, w)) for b simulated noises (b, m, 6)
 Design = Callable[[np.ndarray], dict[str, np.ndarray]]
@@ -78,7 +78,8 @@ class NullCalibration:
 def calibrate_null(rows: int, labels: list[str], saturated: list[str], design: Design,
                    estimate_cov: CovEstimate, cov_pose: np.ndarray,
                    penalty: Callable[[str, np.ndarray], np.ndarray], margin: float, *,
-                   replicas: int | None = None, seed: int = 0) -> NullCalibration:
+                   noise_rows: np.ndarray | None = None, replicas: int | None = None,
+                   seed: int = 0) -> NullCalibration:
     """Simulate the null distribution of the channel's statistics.
 
     Parameters
@@ -92,24 +93,32 @@ def calibrate_null(rows: int, labels: list[str], saturated: list[str], design: D
     cov_pose : (6, 6) covariance to simulate the noise with (mm, deg)
     penalty : ``penalty(label, inflation)``, the BIC charge of a group (array inflation)
     margin : the nominal margin; the calibrated one is never smaller
+    noise_rows : (k, 6), optional
+        Unit-covariance noise rows to resample (with random signs) instead of drawing
+        Gaussian noise: the data's own residual when its tails are heavy.
     seed : the simulation's seed (fixed: a diagnosis is reproducible)
     """
     # hundreds of small solves: BLAS threads would cost more than they save
     with threadpool_limits(1, user_api="blas"):
         return _calibrate(rows, labels, saturated, design, estimate_cov, cov_pose, penalty,
-                          margin, REPLICAS if replicas is None else replicas, seed)
+                          margin, REPLICAS if replicas is None else replicas, seed, noise_rows)
 
 
 def _calibrate(rows: int, labels: list[str], saturated: list[str], design: Design,
                estimate_cov: CovEstimate, cov_pose: np.ndarray,
                penalty: Callable[[str, np.ndarray], np.ndarray], margin: float, replicas: int,
-               seed: int, batch: int = 50) -> NullCalibration:
+               seed: int, noise_rows: np.ndarray | None, batch: int = 50) -> NullCalibration:
     rng = np.random.default_rng(seed)
     chol = np.linalg.cholesky(cov_pose)
     best, total, axes = [], [], []
     for b0 in range(0, replicas, batch):  # replicas in batches: stacked linear algebra
         nb = min(batch, replicas - b0)
-        e = rng.standard_normal((nb, rows, 6)) @ chol.T
+        if noise_rows is None:
+            u = rng.standard_normal((nb, rows, 6))
+        else:
+            pick = rng.integers(0, len(noise_rows), (nb, rows))
+            u = noise_rows[pick] * rng.choice([-1.0, 1.0], (nb, rows, 1))
+        e = u @ chol.T
         cols = design(e)  # label → (nb, m, 6, w)
         widths = [cols[k].shape[-1] for k in labels]
         offs = np.cumsum([0] + widths)

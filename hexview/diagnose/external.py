@@ -138,6 +138,16 @@ def _metrology_cov(a_sat: np.ndarray, e0: np.ndarray, shapes: np.ndarray | None 
     return cov, kurt
 
 
+def _saturated_residual(a_sat: np.ndarray, e0: np.ndarray, linv: np.ndarray) -> np.ndarray:
+    """The saturated model's whitened residual rows (m, 6), rescaled to unit covariance."""
+    m = len(e0)
+    a = (linv @ a_sat).reshape(m * 6, -1)
+    b = (e0 @ linv.T).ravel()
+    rw = (b - a @ solve_gram(a.T @ a, a.T @ b)).reshape(m, 6)
+    c = np.linalg.cholesky(rw.T @ rw / m + np.eye(6) * 1e-12)
+    return rw @ np.linalg.inv(c).T
+
+
 def noise_shapes(jinv: np.ndarray) -> np.ndarray:
     """The covariance shapes (12, 6, 6) of the pose-space residual: metrology noise
     independent per pose axis, and encoder noise independent per leg (mapped by the rows'
@@ -333,9 +343,14 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     # -- few rows: the tests' null distribution is simulated (calibration.py) -------------
     cal = None
     if few and m == n:
+        # heavy tails (kurtosis 3 σ above a Gaussian's): the null resamples the data's own
+        # saturated residual, so that the simulated statistics have the same tails
+        rows = None
+        if kurt > 3.0 + 3.0 * np.sqrt(24.0 / (6 * m)):
+            rows = _saturated_residual(a_sat_raw, e0s, linv)
         cal = calibrate_null(n, labels, sat, _null_design(geom, ext, meas, gs, labels, cyclic),
                              lambda a, e: _metrology_cov(a, e, shapes)[0], cov_pose, charge,
-                             margin)
+                             margin, noise_rows=rows)
         margin = cal.margin
 
     def sigma_of(raw: float, axis: int | None = None) -> float:
