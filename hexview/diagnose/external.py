@@ -592,11 +592,10 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         th = by_effect["thermal_drift"]
         ti = th.pop("tau_index")
         others = [k for k in sel if family(k) != "thermal_drift"]
-        tau, strain, s_strain = _refine_tau(columns, z0, weight, linv, others, meta, taus, ti,
-                                            infl,
-                                            geom, ext, meas, t)
+        tau, strain, s_strain, s_tau = _refine_tau(columns, z0, weight, linv, others, meta,
+                                                   taus, ti, infl, geom, ext, meas, t)
         th["params"] = {"strain": strain, "tau_s": tau}
-        th["unc"] = {"strain": s_strain, "tau_s": float("nan")}
+        th["unc"] = {"strain": s_strain, "tau_s": s_tau}
         th["strain_at_end"] = float(strain * (1 - np.exp(-t.max() / tau)))
         th["groups"]["note"] = ("final strain and tau are strongly correlated when tau is not "
                                 "short compared with the run; strain_at_end is the well-"
@@ -713,10 +712,12 @@ def _refine_tau(columns, z0: np.ndarray, weight: np.ndarray, linv: np.ndarray,
                 others: list[str], meta: dict,
                 taus: np.ndarray, ti: int, infl: float, geom: Geometry, ext: np.ndarray,
                 meas: np.ndarray, t: np.ndarray, max_rows: int = 40_000
-                ) -> tuple[float, float, float]:
+                ) -> tuple[float, float, float, float]:
     """Thermal time constant by a bounded 1-D search of the RSS in log tau around the grid's
     best value, with the other selected groups refitted at each tau (on at most
-    ``max_rows`` evenly spaced rows); the strain and its 1-σ at the optimum."""
+    ``max_rows`` evenly spaced rows); the strain, and the 1-σ of strain and tau from the
+    linearised model in (strain, log tau) with the other groups: when the run is short
+    against tau, only strain/tau is determined and both σ come out large, as they should."""
     from scipy.optimize import minimize_scalar
 
     n = len(t)
@@ -729,10 +730,12 @@ def _refine_tau(columns, z0: np.ndarray, weight: np.ndarray, linv: np.ndarray,
     lengths = np.linalg.norm(leg_vectors(geom, ext[rows]), axis=-1)
     b = z0[rows].ravel()
 
-    def fit(logtau: float):
+    def column(logtau: float) -> np.ndarray:
         col = (thermal_profile(t[rows], float(np.exp(logtau)))[:, None] * lengths)[..., None]
-        wc = np.einsum("ij,njk->nik", linv, np.einsum("nij,njk->nik", jinv, col)) * sw
-        a = np.concatenate([a_o, wc], axis=2).reshape(len(rows) * 6, -1)
+        return np.einsum("ij,njk->nik", linv, np.einsum("nij,njk->nik", jinv, col)) * sw
+
+    def fit(logtau: float):
+        a = np.concatenate([a_o, column(logtau)], axis=2).reshape(len(rows) * 6, -1)
         coef, *_ = np.linalg.lstsq(a, b, rcond=1e-12)
         res = b - a @ coef
         return float(res @ res), coef, a
@@ -742,8 +745,14 @@ def _refine_tau(columns, z0: np.ndarray, weight: np.ndarray, linv: np.ndarray,
     opt = minimize_scalar(lambda x: fit(x)[0], bounds=(lo, hi), method="bounded",
                           options={"xatol": 1e-3})
     _, coef, a = fit(opt.x)
-    cov = np.linalg.pinv(a.T @ a) * infl * n / len(rows)
-    return float(np.exp(opt.x)), float(coef[-1]), float(np.sqrt(max(cov[-1, -1], 0.0)))
+    h = 1e-4  # d(column)/d(log tau), times the strain: the tau direction of the model
+    d_tau = (coef[-1] * (column(opt.x + h) - column(opt.x - h)) / (2 * h)).reshape(len(b), 1)
+    full = np.concatenate([a, d_tau], axis=1)
+    cov = np.linalg.pinv(full.T @ full) * infl * n / len(rows)
+    tau = float(np.exp(opt.x))
+    s_strain = float(np.sqrt(max(cov[-2, -2], 0.0)))
+    s_tau = float(tau * np.sqrt(max(cov[-1, -1], 0.0)))
+    return tau, float(coef[-1]), s_strain, s_tau
 
 
 def _ext_candidates(t, ext, meas, home, payload, vel) -> list[Candidate]:
