@@ -748,7 +748,12 @@ def _refine_tau(columns, z0: np.ndarray, weight: np.ndarray, linv: np.ndarray,
     h = 1e-4  # d(column)/d(log tau), times the strain: the tau direction of the model
     d_tau = (coef[-1] * (column(opt.x + h) - column(opt.x - h)) / (2 * h)).reshape(len(b), 1)
     full = np.concatenate([a, d_tau], axis=1)
-    cov = np.linalg.pinv(full.T @ full) * infl * n / len(rows)
+    gram = full.T @ full  # inverted with its columns scaled to unit norm: their units differ
+    sc = 1.0 / np.sqrt(np.maximum(np.diag(gram), 1e-300))
+    try:
+        cov = np.linalg.inv(gram * np.outer(sc, sc)) * np.outer(sc, sc) * infl * n / len(rows)
+    except np.linalg.LinAlgError:  # strain and tau not separable at all
+        cov = np.full_like(gram, np.inf)
     tau = float(np.exp(opt.x))
     s_strain = float(np.sqrt(max(cov[-2, -2], 0.0)))
     s_tau = float(tau * np.sqrt(max(cov[-1, -1], 0.0)))
