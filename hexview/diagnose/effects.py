@@ -149,7 +149,9 @@ EFFECTS: dict[str, EffectInfo] = {
             "in: play between a motor-side encoder and the leg (the nut, the coupling, the "
             "joint) or friction hysteresis in the strut. Coming from below the leg stops short "
             "by half the width; coming from above it stops long. The order of the poses is "
-            "known, so each leg's last move direction is the covariate.",
+            "known, so each leg's last move direction is the covariate. The width is the one "
+            "seen at rest: a loop that overshoots its target by less than the play leaves the "
+            "leg part-way across it, so the mechanical play is at least this wide.",
         ),
         EffectInfo(
             "cyclic_error", ("survey", "tracking"), "period_mm, L<i> mm, L<i>_phase_deg",
