@@ -65,7 +65,7 @@ def test_stream_is_one_segmented_path_with_errors_recorded(acs, emu, small_vt, t
     assert len(rec) == res.sent and rec.metadata["controller"].startswith("acs://")
     assert wait_until(lambda: not emu.moving)
     # the emulator's servo ended on the trajectory's end (home)
-    assert wait_until(lambda: np.abs(emu.fpos[:6]).max() < 1e-6)
+    assert wait_until(lambda: np.abs(emu.pose()).max() < 1e-6)  # its servo still settles
     np.testing.assert_allclose(emu.pose(), np.zeros(6), atol=1e-6)
     pe = acs.following_errors()
     assert np.abs(pe).max() < 1e-6

@@ -305,10 +305,18 @@ def test_cli_stream_pi_against_the_mock(cli_files, capsys):
 
 def _spawn_stream(d: Path, out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+
+    def sigint_as_in_a_terminal() -> None:
+        # a suite started in the background (`cmd &` in a script) ignores SIGINT, and the
+        # child would inherit that: Ctrl-C in a terminal is what is tested
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
     return subprocess.Popen(
         [sys.executable, "-m", "hexview.cli", "stream", str(d / "long.csv"), "--geometry",
          str(d / "g.toml"), "--out", str(out), "--realtime", "--rate", "100"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO,
+        preexec_fn=sigint_as_in_a_terminal)
 
 
 def _wait_rows(out: Path, rows: int, proc: subprocess.Popen, timeout: float = 20.0) -> None:

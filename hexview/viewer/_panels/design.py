@@ -372,6 +372,10 @@ class DesignPanel:
             else:
                 self._last_edit = (None, 0.0)
         self.fit = params_from_geometry(geom)
+        if self.error is not None and kind == "params" and params == self.params_from_sliders():
+            # a value refused during the drag is no longer what the sliders show: GUI callbacks
+            # can run out of order, so the refusal may have been handled after this last value
+            self.error = None
         # sliders follow undo/redo and joint edits; the joint table and the fit text follow in
         # the metrics worker (coalesced further: a drag does not re-render them 20 times a s)
         self._sync(geom, sliders=kind != "params", joints=False)
