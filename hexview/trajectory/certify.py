@@ -36,8 +36,37 @@ def geometry_fingerprint(geom: Geometry) -> str:
 _TOKEN = object()
 
 
+class _Certificate:
+    """What a certificate of validation does with its geometry and report
+    (:class:`ValidatedTrajectory`, :class:`~hexview.trajectory.CertifiedFile`). The
+    annotations are the subclasses' dataclass fields (a plain base contributes none)."""
+
+    geometry: Geometry
+    geometry_fingerprint: str
+    report: ValidationReport
+
+    @property
+    def feasible(self) -> bool:
+        return self.report.feasible
+
+    def matches(self, geom: Geometry) -> bool:
+        """True when ``geom`` is (numerically) the geometry this was validated for."""
+        return geom is self.geometry or geometry_fingerprint(geom) == self.geometry_fingerprint
+
+    def _require(self, geom: Geometry | None, source: str) -> None:
+        """Raise :class:`InfeasibleTrajectoryError` unless feasible (and for ``geom``)."""
+        if geom is not None and not self.matches(geom):
+            raise InfeasibleTrajectoryError(
+                f"trajectory was validated for geometry {self.geometry.name!r} "
+                f"({self.geometry_fingerprint}), not {geom.name!r} ({geometry_fingerprint(geom)})")
+        if not self.report.feasible:
+            raise InfeasibleTrajectoryError(
+                f"trajectory {source!r} is infeasible: "
+                f"{self.report.first_violation.describe()}")  # type: ignore[union-attr]
+
+
 @dataclass(frozen=True, eq=False)
-class ValidatedTrajectory:
+class ValidatedTrajectory(_Certificate):
     """A trajectory together with the geometry it was validated for and the report.
 
     The only way to make one is :func:`certify` (or :meth:`check` / :meth:`from_csv`), which
@@ -66,17 +95,9 @@ class ValidatedTrajectory:
                             "traj), which validates it")
 
     @property
-    def feasible(self) -> bool:
-        return self.report.feasible
-
-    @property
     def legs(self) -> np.ndarray:
         """(N, 6) commanded leg lengths, mm (IK of the poses with the validated geometry)."""
         return self.report.leg_lengths
-
-    def matches(self, geom: Geometry) -> bool:
-        """True when ``geom`` is (numerically) the geometry this was validated for."""
-        return geom is self.geometry or geometry_fingerprint(geom) == self.geometry_fingerprint
 
     def require_feasible(self, geom: Geometry | None = None) -> ValidatedTrajectory:
         """Return self if feasible (and validated for ``geom`` when given), else raise.
@@ -85,14 +106,7 @@ class ValidatedTrajectory:
         ------
         InfeasibleTrajectoryError
         """
-        if geom is not None and not self.matches(geom):
-            raise InfeasibleTrajectoryError(
-                f"trajectory was validated for geometry {self.geometry.name!r} "
-                f"({self.geometry_fingerprint}), not {geom.name!r} ({geometry_fingerprint(geom)})")
-        if not self.report.feasible:
-            raise InfeasibleTrajectoryError(
-                f"trajectory {self.trajectory.source!r} is infeasible: "
-                f"{self.report.first_violation.describe()}")  # type: ignore[union-attr]
+        self._require(geom, self.trajectory.source)
         return self
 
     @classmethod

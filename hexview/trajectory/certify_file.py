@@ -24,7 +24,7 @@ import numpy as np
 
 from hexview.geometry import Geometry
 from hexview.recording import recording_info
-from hexview.trajectory.certify import geometry_fingerprint
+from hexview.trajectory.certify import _Certificate, geometry_fingerprint
 from hexview.trajectory.streaming import (
     Progress,
     _ReportMerger,
@@ -58,7 +58,7 @@ def _chunk_digest(t: np.ndarray, poses: np.ndarray) -> bytes:
 
 
 @dataclass(frozen=True, eq=False)
-class CertifiedFile:
+class CertifiedFile(_Certificate):
     """A trajectory file validated for a geometry, bound to the file's identity.
 
     The only way to make one is :func:`certify_file`; constructing it directly raises
@@ -108,16 +108,8 @@ class CertifiedFile:
                             "path), which validates the file")
 
     @property
-    def feasible(self) -> bool:
-        return self.report.feasible
-
-    @property
     def samples(self) -> int:
         return self.report.samples
-
-    def matches(self, geom: Geometry) -> bool:
-        """True when ``geom`` is (numerically) the geometry this was validated for."""
-        return geom is self.geometry or geometry_fingerprint(geom) == self.geometry_fingerprint
 
     def check_unchanged(self) -> None:
         """Raise :class:`TrajectoryFileChangedError` when the file's size or mtime differ."""
@@ -140,14 +132,7 @@ class CertifiedFile:
         InfeasibleTrajectoryError
             Or its subclass :class:`TrajectoryFileChangedError`.
         """
-        if geom is not None and not self.matches(geom):
-            raise InfeasibleTrajectoryError(
-                f"trajectory was validated for geometry {self.geometry.name!r} "
-                f"({self.geometry_fingerprint}), not {geom.name!r} ({geometry_fingerprint(geom)})")
-        if not self.report.feasible:
-            raise InfeasibleTrajectoryError(
-                f"trajectory {str(self.path)!r} is infeasible: "
-                f"{self.report.first_violation.describe()}")  # type: ignore[union-attr]
+        self._require(geom, str(self.path))
         self.check_unchanged()
         return self
 
