@@ -579,6 +579,7 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
                   st: LongSettings, progress: Progress | None = None) -> tuple[list, list, list]:
     """The channels of a long tracking recording: ``(parts, extra_findings, notes)`` for
     :func:`hexview.diagnose.core._assemble`."""
+    from hexview.diagnose.core import c0_notes  # (core imports this module)
     from hexview.diagnose.tracking import analyse_tracking_arrays
 
     names = list(rec.columns)
@@ -586,17 +587,9 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     n_est = estimated_rows(path)
     s = _scan(path, geom, names, n_est, st, progress)
     n = s.n
-    notes: list[str] = []
-    c0, c0_info = (None, {}) if not all(k in names for k in CMD_LEGS) else _c0_long(geom, s)
-    if not all(k in names for k in CMD_LEGS):
-        notes.append("no cmd_L columns: commanded legs computed as IK(nominal, cmd pose)")
-    elif c0 is not None:
-        notes.append("cmd_L differs from IK(nominal, cmd pose): the controller's "
-                     "kinematic model is not the nominal one (fitted as pivot_offset).")
-    elif c0_info.get("unexplained"):
-        notes.append(f"cmd_L differs from IK(nominal, cmd pose) by up to "
-                     f"{c0_info['max_abs_mm']:.3g} mm and a pivot offset does not "
-                     "explain it (another controller kinematic model?).")
+    has_cmd_l = all(k in names for k in CMD_LEGS)
+    c0, c0_info = _c0_long(geom, s) if has_cmd_l else (None, {})
+    notes = c0_notes(has_cmd_l, c0, c0_info)
     dt = float(np.median(s.dt_medians)) if s.dt_medians else 1.0 / (rec.rate_hz or 1.0)
     q = _step_of(s.q_meas, n * 6)
     speed = np.concatenate(s.speed)
@@ -604,7 +597,6 @@ def diagnose_long(path: Path, geom: Geometry, rec: Recording, margin: float | No
     folds = 5
     ranges, sizes = _windows(speed, n, dt, st, folds)
     del speed
-    has_cmd_l = all(k in names for k in CMD_LEGS)
     cols = ["t", *(CMD_LEGS if has_cmd_l else CMD_POSE), *MEAS_LEGS]
 
     def legs_of(w: dict) -> np.ndarray:

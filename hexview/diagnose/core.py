@@ -54,6 +54,21 @@ def check_controller_model(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.nd
     return c0_finding(geom, cmd_pose, cmd_legs, info, tol_mm)
 
 
+def c0_notes(has_cmd_legs: bool, c0: Finding | None, info: dict) -> list[str]:
+    """The notes on the commanded-legs channel: missing, fitted as ``pivot_offset``, or
+    different in a way a pivot offset does not explain."""
+    if not has_cmd_legs:
+        return ["no cmd_L columns: commanded legs computed as IK(nominal, cmd pose)"]
+    if c0 is not None:
+        return ["cmd_L differs from IK(nominal, cmd pose): the controller's kinematic model "
+                "is not the nominal one (fitted as pivot_offset)."]
+    if info.get("unexplained"):
+        return [f"cmd_L differs from IK(nominal, cmd pose) by up to {info['max_abs_mm']:.3g} "
+                "mm and a pivot offset does not explain it (another controller kinematic "
+                "model?)."]
+    return []
+
+
 def c0_finding(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.ndarray, info: dict,
                tol_mm: float, n_total: int | None = None) -> tuple[Finding | None, dict]:
     """The pivot-offset fit of C0 on these rows. ``n_total`` (values): when the rows are an
@@ -157,19 +172,12 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
     if rec.meas_legs is None:
         raise DiagnoseError(f"{name}: a {kind} recording needs meas_L1..meas_L6 columns")
     cmd_pose, cmd_legs = rec.cmd_pose, rec.cmd_legs
-    c0 = None
+    c0, c0_info = None, {}
     if cmd_legs is not None:
         c0, c0_info = check_controller_model(geom, cmd_pose, cmd_legs)
-        if c0 is not None:
-            notes.append("cmd_L differs from IK(nominal, cmd pose): the controller's "
-                         "kinematic model is not the nominal one (fitted as pivot_offset).")
-        elif c0_info.get("unexplained"):
-            notes.append(f"cmd_L differs from IK(nominal, cmd pose) by up to "
-                         f"{c0_info['max_abs_mm']:.3g} mm and a pivot offset does not "
-                         "explain it (another controller kinematic model?).")
-    else:
+    notes += c0_notes(cmd_legs is not None, c0, c0_info)
+    if cmd_legs is None:
         cmd_legs = leg_lengths(geom, cmd_pose)
-        notes.append("no cmd_L columns: commanded legs computed as IK(nominal, cmd pose)")
     parts: list[tuple[str, dict]] = []
     series = kind != "survey"
     if series:
