@@ -177,17 +177,14 @@ def _null_design(geom: Geometry, ext: np.ndarray, meas: np.ndarray, g: dict,
         grid = _cyclic_grid(float(np.ptp(x)), 4 * N_PERIODS)
         ph = 2 * np.pi * x[None, :] / grid[:, None]
         c, s = np.cos(ph), np.sin(ph)
-        cc, ss, cs = (c * c).sum(1), (s * s).sum(1), (c * s).sum(1)
-        det = np.maximum(cc * ss - cs * cs, 1e-300)
-        scans[k] = (i, base @ np.linalg.pinv(base), c, s, cc, ss, cs, det)
+        scans[k] = (i, base @ np.linalg.pinv(base), c, s)
 
     def design(e: np.ndarray) -> dict[str, np.ndarray]:
         r = np.einsum("nij,bnj->bni", jac, e)
         out = dict(fixed)
-        for k, (i, proj, c, s, cc, ss, cs, det) in scans.items():
+        for k, (i, proj, c, s) in scans.items():
             ri = r[:, :, i] - r[:, :, i] @ proj.T  # offset and scale removed
-            cr, sr = ri @ c.T, ri @ s.T  # (b, periods)
-            j = np.argmax((ss * cr * cr - 2 * cs * cr * sr + cc * sr * sr) / det, axis=1)
+            j = np.argmax(_sincos_gain(c, s, ri.T), axis=0)
             col = np.zeros((len(e), len(jac), 6, 2))
             col[:, :, i, 0], col[:, :, i, 1] = c[j], s[j]
             out[k] = np.einsum("nij,bnjk->bnik", jinv, col)
@@ -215,14 +212,22 @@ def _cyclic_gains(x: np.ndarray, r: np.ndarray, periods: np.ndarray,
     step = max(1, block // max(len(x), 1))
     for a in range(0, len(periods), step):
         ph = 2 * np.pi * x[None, :] / periods[a:a + step, None]
-        c, s = np.cos(ph), np.sin(ph)
-        cc, ss, cs = (c * c).sum(1), (s * s).sum(1), (c * s).sum(1)
-        cr, sr = c @ r, s @ r
-        det = cc * ss - cs * cs
-        ok = det > 1e-12 * np.maximum(cc * ss, 1e-300)
-        out[a:a + step] = np.where(ok, (ss * cr * cr - 2 * cs * cr * sr + cc * sr * sr)
-                                   / np.where(ok, det, 1.0), 0.0)
+        out[a:a + step] = _sincos_gain(np.cos(ph), np.sin(ph), r)
     return out
+
+
+def _sincos_gain(c: np.ndarray, s: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Sum of squares removed from ``r`` (m,) or (m, b) by the columns ``c[k]`` and ``s[k]``
+    (periods k, m rows) together: their 2×2 normal equations solved for every period at once
+    (0 where the two are collinear). Returns (periods,) or (periods, b)."""
+    cc, ss, cs = (c * c).sum(1), (s * s).sum(1), (c * s).sum(1)
+    if r.ndim == 2:
+        cc, ss, cs = cc[:, None], ss[:, None], cs[:, None]
+    cr, sr = c @ r, s @ r
+    det = cc * ss - cs * cs
+    ok = det > 1e-12 * np.maximum(cc * ss, 1e-300)
+    return np.where(ok, (ss * cr * cr - 2 * cs * cr * sr + cc * sr * sr)
+                    / np.where(ok, det, 1.0), 0.0)
 
 
 def _scan_cyclic(r: np.ndarray, meas: np.ndarray, home: np.ndarray, n_periods: int,
