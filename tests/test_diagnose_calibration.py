@@ -5,21 +5,41 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hexview.diagnose.calibration import inflation_batch, solve_gram
+from hexview.diagnose.calibration import solve_gram
 from hexview.diagnose.external import _metrology_cov, noise_shapes
-from hexview.diagnose.noise import long_run_inflation
+from hexview.diagnose.noise import long_run_inflation, long_run_inflation_batch
 from hexview.geometry import default_geometry
 from hexview.kinematics import jacobian
 
 
+def _long_run_reference(z: np.ndarray) -> float:
+    """The long-run inflation written out for one series (batch means of ≈ √n samples, the
+    AR(1) estimate, ten-block batch means; the largest, at least 1)."""
+    n = z.shape[0]
+    out = 1.0
+    b = max(5, int(np.sqrt(n)))
+    if n >= 20 and n // b >= 4:
+        zz = z[: (n // b) * b] - z[: (n // b) * b].mean(axis=0)
+        bm = b * np.mean(zz.reshape(n // b, b, -1).mean(axis=1) ** 2) / np.mean(zz * zz)
+        zc = z - z.mean(axis=0)
+        rho = max(0.0, float(np.sum(zc[1:] * zc[:-1]) / np.sum(zc * zc)))
+        out = max(1.0, bm, min((1 + rho) / (1 - rho), 1e3))
+    if n // 10 >= 2:
+        b = n // 10
+        zz = z[: 10 * b] - z[: 10 * b].mean(axis=0)
+        out = max(out, b * np.mean(zz.reshape(10, b, -1).mean(axis=1) ** 2) / np.mean(zz * zz))
+    return float(out)
+
+
 @pytest.mark.parametrize("n", [12, 40, 97])
-def test_batched_inflation_equals_the_scalar_one(n):
+def test_batched_inflation_equals_the_one_series_formula(n):
     rng = np.random.default_rng(n)
     z = rng.standard_normal((7, n, 6))
     z[3] += np.cumsum(rng.standard_normal((n, 6)), axis=0) * 0.3  # a drifting one
     z[4, :, 2] = 0.0
-    want = [long_run_inflation(x) for x in z]
-    assert np.allclose(inflation_batch(z), want, rtol=1e-12)
+    want = [_long_run_reference(x) for x in z]
+    assert np.allclose(long_run_inflation_batch(z), want, rtol=1e-12)
+    assert np.allclose([long_run_inflation(x) for x in z], want, rtol=1e-12)
 
 
 def test_solve_gram_is_least_squares_with_lstsq_cut():

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-__all__ = ["NullCalibration", "QUANTILE", "REPLICAS", "calibrate_null", "inflation_batch",
-           "solve_gram"]
+from hexview.diagnose.noise import long_run_inflation_batch
+
+__all__ = ["NullCalibration", "QUANTILE", "REPLICAS", "calibrate_null", "solve_gram"]
 
 #: replicas of the simulated null (the margin is their 0.5 % point: the 5th most extreme)
 REPLICAS = 1000
@@ -136,7 +137,7 @@ def _calibrate(rows: int, labels: list[str], saturated: list[str], design: Desig
         bz = (at_ @ zf[..., None])[..., 0]
         c_sat = solve_gram(gram[:, sat_cols[:, None], sat_cols[None, :]], bz[:, sat_cols])
         res = zf - np.einsum("bnk,bk->bn", a[:, :, sat_cols], c_sat)
-        infl = inflation_batch(res.reshape(nb, rows, 6))
+        infl = long_run_inflation_batch(res.reshape(nb, rows, 6))
         score = np.full(nb, np.inf)
         for w in sorted(set(widths)):
             ks = [k for k, wk in zip(labels, widths, strict=True) if wk == w]
@@ -159,35 +160,6 @@ def _excess(z: np.ndarray, inflation: np.ndarray) -> np.ndarray:
     """:func:`hexview.diagnose.noise.excess_z` of each row of ``z`` (b, n)."""
     n_eff = np.maximum(1.0, z.shape[1] / np.maximum(inflation, 1.0))
     return (np.mean(z * z, axis=1) - 1.0) * np.sqrt(n_eff / 2.0)
-
-
-def inflation_batch(z: np.ndarray) -> np.ndarray:
-    """:func:`hexview.diagnose.noise.long_run_inflation` of each of ``z`` (b, n, k) at once."""
-    nb, n, _ = z.shape
-    out = np.ones(nb)
-    if n >= 20:  # autocorr_inflation: batch means of ≈ √n samples, or the AR(1) estimate
-        b = max(5, int(np.sqrt(n)))
-        k = n // b
-        if k >= 4:
-            zz = z[:, : k * b] - z[:, : k * b].mean(axis=1, keepdims=True)
-            var = np.mean(zz * zz, axis=(1, 2))
-            means = zz.reshape(nb, k, b, -1).mean(axis=2)
-            bm = np.where(var > 0, b * np.mean(means * means, axis=(1, 2))
-                          / np.where(var > 0, var, 1.0), 1.0)
-            zc = z - z.mean(axis=1, keepdims=True)
-            den = np.sum(zc * zc, axis=(1, 2))
-            rho = np.maximum(0.0, np.where(den > 0, np.sum(zc[:, 1:] * zc[:, :-1], axis=(1, 2))
-                                           / np.where(den > 0, den, 1.0), 0.0))
-            ar = np.where(rho < 0.999, (1 + rho) / (1 - np.minimum(rho, 0.999)), 1e3)
-            out = np.maximum(1.0, np.maximum(bm, np.minimum(ar, 1e3)))
-    b = n // 10  # the ten-block batch means
-    if b >= 2:
-        zz = z[:, : 10 * b] - z[:, : 10 * b].mean(axis=1, keepdims=True)
-        var = np.mean(zz * zz, axis=(1, 2))
-        means = zz.reshape(nb, 10, b, -1).mean(axis=2)
-        ten = b * np.mean(means * means, axis=(1, 2)) / np.where(var > 0, var, 1.0)
-        out = np.where(var > 0, np.maximum(out, ten), out)
-    return out
 
 
 def solve_gram(gram: np.ndarray, rhs: np.ndarray, rcond: float = 1e-10) -> np.ndarray:

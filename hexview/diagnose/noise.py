@@ -87,42 +87,57 @@ def autocorr_inflation(z: np.ndarray, block: int | None = None) -> float:
     1 for white noise; ``n_eff = n / inflation``. Uses blocks of ``block`` samples (default
     about N^(1/2)) and takes the larger of the batch-means and the AR(1) estimate.
     """
-    z = np.asarray(z, float)
-    if z.ndim == 1:
-        z = z[:, None]
-    n = z.shape[0]
-    if n < 20:
-        return 1.0
-    b = block or max(5, int(np.sqrt(n)))
-    nb = n // b
-    if nb < 4:
-        return 1.0
-    zz = z[: nb * b] - z[: nb * b].mean(axis=0)
-    means = zz.reshape(nb, b, -1).mean(axis=1)
-    var = np.mean(zz * zz)
-    bm = float(b * np.mean(means * means) / var) if var > 0 else 1.0
-    rho = max(0.0, lag1(z))
-    ar = (1 + rho) / (1 - rho) if rho < 0.999 else 1e3
-    return float(max(1.0, bm, min(ar, 1e3)))
+    return float(_autocorr_batch(_stack_of_one(z), block)[0])
 
 
 def long_run_inflation(z: np.ndarray) -> float:
     """A conservative variance inflation for slowly varying noise (a drifting metrology):
     the largest of :func:`autocorr_inflation` and the batch-means ratio with ten blocks, which
     sees correlation times up to a tenth of the series that √N blocks miss."""
-    z = np.asarray(z, float)
-    if z.ndim == 1:
-        z = z[:, None]
-    out = autocorr_inflation(z)
-    n = z.shape[0]
+    return float(long_run_inflation_batch(_stack_of_one(z))[0])
+
+
+def long_run_inflation_batch(z: np.ndarray) -> np.ndarray:
+    """:func:`long_run_inflation` of each of ``z`` (b, N, m) at once (the null calibration
+    computes hundreds)."""
+    out = _autocorr_batch(z)
+    nb, n, _ = z.shape
     b = n // 10
     if b >= 2:
-        zz = z[: 10 * b] - z[: 10 * b].mean(axis=0)
-        var = np.mean(zz * zz)
-        if var > 0:
-            means = zz.reshape(10, b, -1).mean(axis=1)
-            out = max(out, float(b * np.mean(means * means) / var))
+        zz = z[:, : 10 * b] - z[:, : 10 * b].mean(axis=1, keepdims=True)
+        var = np.mean(zz * zz, axis=(1, 2))
+        means = zz.reshape(nb, 10, b, -1).mean(axis=2)
+        ten = b * np.mean(means * means, axis=(1, 2)) / np.where(var > 0, var, 1.0)
+        out = np.where(var > 0, np.maximum(out, ten), out)
     return out
+
+
+def _stack_of_one(z: np.ndarray) -> np.ndarray:
+    z = np.asarray(z, float)
+    return (z[:, None] if z.ndim == 1 else z)[None]
+
+
+def _autocorr_batch(z: np.ndarray, block: int | None = None) -> np.ndarray:
+    """:func:`autocorr_inflation` of each of ``z`` (b, N, m)."""
+    nb, n, _ = z.shape
+    out = np.ones(nb)
+    if n < 20:
+        return out
+    b = block or max(5, int(np.sqrt(n)))
+    k = n // b
+    if k < 4:
+        return out
+    zz = z[:, : k * b] - z[:, : k * b].mean(axis=1, keepdims=True)
+    means = zz.reshape(nb, k, b, -1).mean(axis=2)
+    var = np.mean(zz * zz, axis=(1, 2))
+    bm = np.where(var > 0, b * np.mean(means * means, axis=(1, 2)) / np.where(var > 0, var, 1.0),
+                  1.0)
+    zc = z - z.mean(axis=1, keepdims=True)  # lag1, columns pooled
+    den = np.sum(zc * zc, axis=(1, 2))
+    rho = np.maximum(0.0, np.where(den > 0, np.sum(zc[:, 1:] * zc[:, :-1], axis=(1, 2))
+                                   / np.where(den > 0, den, 1.0), 0.0))
+    ar = np.where(rho < 0.999, (1 + rho) / (1 - np.minimum(rho, 0.999)), 1e3)
+    return np.maximum(1.0, np.maximum(bm, np.minimum(ar, 1e3)))
 
 
 def excess_z(z: np.ndarray, inflation: float) -> float:
