@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from chunking import chunks_of
 
 from hexview.diagnose import diagnose
 from hexview.diagnose._long import (
@@ -53,15 +54,6 @@ def rec_path(tmp_path_factory, geom):
     return p
 
 
-def _chunks(x: np.ndarray, sizes: list[int]):
-    k = 0
-    for s in sizes:
-        yield x[k:k + s]
-        k += s
-    if k < len(x):
-        yield x[k:]
-
-
 def test_zstats_equal_the_in_memory_statistics_for_any_chunking():
     rng = np.random.default_rng(0)
     e = rng.standard_normal((5003, 6))
@@ -72,7 +64,7 @@ def test_zstats_equal_the_in_memory_statistics_for_any_chunking():
     z = z * 0.8 + 0.1
     for sizes in ([1, 0, 2, 997, 3], [5003], list(rng.integers(0, 400, 40))):
         acc = ZStats(len(z))
-        for c in _chunks(z, sizes):
+        for c in chunks_of(z, sizes):
             acc.add(c)
         for cols in (None, [2], [0, 4]):
             zc = z if cols is None else z[:, cols]

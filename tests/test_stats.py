@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from chunking import chunks_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.signal import lfilter
@@ -34,15 +35,6 @@ def _pooled_lag1(z: np.ndarray) -> float:
     return float(np.sum(z[1:] * z[:-1]) / np.sum(z * z))
 
 
-def _chunked(x: np.ndarray, sizes: list[int]):
-    k = 0
-    for s in sizes:
-        yield x[k:k + s]
-        k += s
-    if k < len(x):
-        yield x[k:]
-
-
 def _rel(a, b) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)))
@@ -65,7 +57,7 @@ def _check_all(x: np.ndarray, chunks) -> None:
     assert _rel(lag.value, lag1_reference(x)) < RTOL
     full = x[:, :3]  # no gaps: the diagnosis's pooled lag-1
     lag3 = Lag1()
-    for c in _chunked(full, [len(full) // 3, 1, 2, len(full) // 5]):
+    for c in chunks_of(full, [len(full) // 3, 1, 2, len(full) // 5]):
         lag3.update(c)
     assert _rel(lag3.pooled, _pooled_lag1(full)) < RTOL
     dd = np.diff(x, n=2, axis=0)
@@ -79,14 +71,14 @@ def _check_all(x: np.ndarray, chunks) -> None:
 def test_chunked_statistics_equal_in_memory_for_awkward_chunkings():
     x = _residuals(20_000, seed=1)
     for sizes in ([20_000], [1] * 7 + [3, 2, 5000], [6_553] * 3, [2] * 50 + [19_900]):
-        _check_all(x, _chunked(x, sizes))
+        _check_all(x, chunks_of(x, sizes))
 
 
 @settings(max_examples=15, deadline=None)
 @given(st.lists(st.integers(1, 400), min_size=1, max_size=12), st.integers(0, 10_000))
 def test_chunked_statistics_for_any_chunking(sizes, seed):
     x = _residuals(1_000, seed)
-    _check_all(x, _chunked(x, sizes))
+    _check_all(x, chunks_of(x, sizes))
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
