@@ -54,6 +54,28 @@ def check_controller_model(geom: Geometry, cmd_pose: np.ndarray, cmd_legs: np.nd
     return c0_finding(geom, cmd_pose, cmd_legs, info, tol_mm)
 
 
+def _survey_rest_factors(geom: Geometry, rec: Recording, name: str, notes: list[str]
+                         ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The approach model of a survey that declares its moves (hexview.diagnose.approach),
+    or ``None`` (the legs' move directions are then the approach covariate)."""
+    from hexview.diagnose.approach import WIDTHS_MM, declared_moves, rest_factors
+
+    try:
+        moves = declared_moves(rec.metadata, name)
+    except ValueError as exc:
+        raise DiagnoseError(str(exc)) from None
+    if moves is None:
+        return None
+    try:
+        factors = rest_factors(geom, rec.cmd_pose, moves)
+    except ImportError:  # the simulator package is not installed: no nominal loop
+        return None
+    notes.append("the survey declares its moves: each leg's approach to a pose is rebuilt "
+                 "through hexview's nominal servo loop (approach_hysteresis is the play, "
+                 "overshoot included).")
+    return WIDTHS_MM, factors
+
+
 def c0_notes(has_cmd_legs: bool, c0: Finding | None, info: dict) -> list[str]:
     """The notes on the commanded-legs channel: missing, fitted as ``pivot_offset``, or
     different in a way a pivot offset does not explain."""
@@ -202,9 +224,11 @@ def diagnose(recording: Recording | str | Path, geometry: Geometry | str | Path 
             vel = np.gradient(cmd_legs, rec.t, axis=0)
         else:
             dirs, vel = None, None
+        play = None if series else _survey_rest_factors(geom, rec, name, notes)
         parts.append(("ext", analyse_external(geom, rec.t, ext, rec.meas_legs, payload,
                                               rec.payload_com_mm, directions=dirs,
-                                              leg_velocity=vel, cmd_pose=cmd_pose, **kw)))
+                                              leg_velocity=vel, cmd_pose=cmd_pose,
+                                              rest_factors=play, **kw)))
         if series:
             notes.append(f"external pose on {ext_rows} of {len(rec)} rows: static effects "
                          "are diagnosed through it, servo effects through the encoders.")

@@ -158,17 +158,30 @@ def noise_shapes(jinv: np.ndarray) -> np.ndarray:
 
 
 def _null_design(geom: Geometry, ext: np.ndarray, meas: np.ndarray, g: dict,
-                 labels: list[str], cyclic: dict[int, float]):  # noqa: ANN202 - a Design
+                 labels: list[str], cyclic: dict[int, float],
+                 play_factors: np.ndarray | None = None):  # noqa: ANN202 - a Design
     """The pose-space columns for simulated noises (:func:`calibrate_null`): every group as
     on the data, except that each cyclic error's period is rescanned on the noise (on a grid
-    four times finer than the data's, which stands in for the data's local refinement)."""
+    four times finer than the data's, which stands in for the data's local refinement), and
+    each approach-hysteresis width on the grid of ``play_factors`` ((K, n, 6)) when the data's
+    was scanned."""
     fixed = {k: g[k][3] for k in labels}
     cyc = [k for k in labels if k.startswith("cyclic_error:")]
-    if not cyc:
+    hys = [k for k in labels if k.startswith("approach_hysteresis:")] \
+        if play_factors is not None else []
+    if not cyc and not hys:
         return lambda e: fixed
     jac = jacobian(geom, ext)
     jinv = np.linalg.inv(jac)
     home = geom.home_lengths
+    plays = {}
+    for k in hys:
+        i = int(k[-1]) - 1
+        x = meas[:, i] - home[i]
+        base = np.column_stack([np.ones_like(x), x])
+        proj = base @ np.linalg.pinv(base)
+        shapes = -0.5 * play_factors[:, :, i]  # (K, n): the group's column at each width
+        plays[k] = (i, proj, shapes, _play_gain_terms(shapes, proj))
     scans = {}
     for k in cyc:  # the travel is the same in every replica: the grid's sines are reused
         i = int(k[-1]) - 1
@@ -188,9 +201,48 @@ def _null_design(geom: Geometry, ext: np.ndarray, meas: np.ndarray, g: dict,
             col = np.zeros((len(e), len(jac), 6, 2))
             col[:, :, i, 0], col[:, :, i, 1] = c[j], s[j]
             out[k] = np.einsum("nij,bnjk->bnik", jinv, col)
+        for k, (i, proj, shapes, (xt, xx)) in plays.items():
+            ri = r[:, :, i] - r[:, :, i] @ proj.T
+            j = np.argmax(_play_gains(xt, xx, ri.T), axis=0)
+            col = np.zeros((len(e), len(jac), 6, 1))
+            col[:, :, i, 0] = shapes[j]
+            out[k] = np.einsum("nij,bnjk->bnik", jinv, col)
         return out
 
     return design
+
+
+def _play_gain_terms(shapes: np.ndarray, proj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The shapes (K, n) with the leg's offset and scale projected out, and their squared
+    norms (0 where a shape is within rounding of an offset and scale)."""
+    xt = shapes - shapes @ proj.T
+    xx = (xt * xt).sum(axis=1)
+    return xt, np.where(xx > 1e-12 * np.maximum((shapes * shapes).sum(axis=1), 1e-300), xx, 0.0)
+
+
+def _play_gains(xt: np.ndarray, xx: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Sum of squares removed from ``r`` (n,) or (n, b) by each shape of ``xt`` (K, n) alone
+    (:func:`_play_gain_terms`). Returns (K,) or (K, b)."""
+    if r.ndim == 2:
+        xx = xx[:, None]
+    return np.where(xx > 0, (xt @ r) ** 2 / np.maximum(xx, 1e-300), 0.0)
+
+
+def _scan_play(r: np.ndarray, meas: np.ndarray, home: np.ndarray, factors: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Best play width per leg (index into the grid of ``factors`` (K, n, 6)) for the leg-space
+    residual ``r`` (n, 6), offset and scale removed first. Returns each leg's rest factors at
+    its best width (n, 6) and the indices (6,)."""
+    out = np.empty(factors.shape[1:])
+    picked = np.zeros(6, int)
+    for i in range(6):
+        x = meas[:, i] - home[i]
+        base = np.column_stack([np.ones_like(x), x])
+        proj = base @ np.linalg.pinv(base)
+        xt, xx = _play_gain_terms(factors[:, :, i], proj)
+        picked[i] = int(np.argmax(_play_gains(xt, xx, r[:, i] - proj @ r[:, i])))
+        out[:, i] = factors[picked[i], :, i]
+    return out, picked
 
 
 def _cyclic_grid(span: float, n_periods: int) -> np.ndarray:
@@ -265,6 +317,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
                      payload_kg: np.ndarray, com_mm: np.ndarray, *, margin: float = 10.0,
                      folds: int = 5, max_groups: int = 14, directions: np.ndarray | None = None,
                      leg_velocity: np.ndarray | None = None, cmd_pose: np.ndarray | None = None,
+                     rest_factors: tuple[np.ndarray, np.ndarray] | None = None,
                      signature: bool = True) -> dict:
     """Diagnose the external-pose channel. Returns the pieces of a :class:`Diagnosis`.
 
@@ -280,6 +333,11 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     cmd_pose : (n, 6) mm/deg, optional
         Commanded poses: the pose covariates of the signature search (the measured pose would
         carry its own noise into the covariate).
+    rest_factors : (widths (K,) mm, factors (K, n, 6)), optional
+        How each leg came to rest for each play width (:func:`hexview.diagnose.approach.
+        rest_factors`, when the recording declares its moves). The approach-hysteresis width
+        is then scanned on that grid (and rescanned in the null calibration) and replaces
+        ``directions``.
     """
     ok = np.isfinite(ext).all(axis=1) & np.isfinite(meas).all(axis=1)
     payload_all = np.broadcast_to(np.asarray(payload_kg, float), ok.shape)
@@ -301,6 +359,11 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
     span = max(float(t[-1] - t[0]), 1e-9)
     taus = span * np.array([0.03, 0.1, 0.3, 1.0, 3.0, 10.0])
     cyclic = _scan_cyclic(r, meas, geom.home_lengths, N_PERIODS)
+    play_scan = None
+    if rest_factors is not None:
+        scan_widths, factors = np.asarray(rest_factors[0], float), rest_factors[1][:, ok]
+        dirs, picked = _scan_play(r, meas, geom.home_lengths, factors)
+        play_scan = (scan_widths, factors, picked)
     hyst_legs = {i for i in range(6) if np.ptp(dirs[:, i]) > 0}
     dirs_used = dirs if hyst_legs else None
     loaded = bool(np.any(payload > 0))
@@ -343,6 +406,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
 
     def charge(k: str, inflation: float) -> float:
         extra = 2.0 * np.log(N_PERIODS) if k.startswith("cyclic_error:") else 0.0
+        if play_scan is not None and k.startswith("approach_hysteresis:"):
+            extra = 2.0 * np.log(len(play_scan[0]))
         return widths[k] * np.log(6 * n / inflation) + extra
 
     # -- few rows: the tests' null distribution is simulated (calibration.py) -------------
@@ -353,7 +418,9 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
         rows = None
         if kurt > 3.0 + 3.0 * np.sqrt(24.0 / (6 * m)):
             rows = _saturated_residual(a_sat_raw, e0s, linv)
-        cal = calibrate_null(n, labels, sat, _null_design(geom, ext, meas, gs, labels, cyclic),
+        cal = calibrate_null(n, labels, sat, _null_design(geom, ext, meas, gs, labels, cyclic,
+                                                   None if play_scan is None else
+                                                   play_scan[1][:, sub]),
                              lambda a, e: _metrology_cov(a, e, shapes)[0], cov_pose, charge,
                              margin, noise_rows=rows)
         margin = cal.margin
@@ -576,13 +643,22 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
             e["params"]["period_mm"] = float(cyclic[int(leg[1:]) - 1])
             e["legs"].add(int(leg[1:]))
         elif name == "approach_hysteresis":
-            # the sign says from which side the leg came to rest: a loop that overshoots its
-            # target by more than the play approaches each pose from beyond it
             e["params"][keys[0]] = float(abs(c[0]))
             e["unc"][keys[0]] = float(s[0])
-            e.setdefault("approach", {})[keys[0]] = ("from beyond the target (the loop "
-                                                     "overshoots by more than the play)"
-                                                     if c[0] < 0 else "in the move's direction")
+            if play_scan is not None:
+                # the rest factors already hold the overshoot: the amplitude is the play
+                w_scan = float(play_scan[0][play_scan[2][int(keys[0][1:]) - 1]])
+                e.setdefault("approach", {})[keys[0]] = (
+                    f"the declared moves through hexview's nominal servo loop (overshoot "
+                    f"included; scanned width {w_scan * 1e6:.3g} nm)"
+                    + ("" if c[0] > 0 else "; the fitted sign is reversed, which that "
+                       "model does not explain"))
+            else:
+                # the sign says from which side the leg came to rest: a loop that overshoots
+                # its target by more than the play approaches each pose from beyond it
+                e.setdefault("approach", {})[keys[0]] = (
+                    "from beyond the target (the loop overshoots by more than the play)"
+                    if c[0] < 0 else "in the move's direction")
             e["legs"].add(int(keys[0][1:]))
         else:
             for key, v, u in zip(keys, c, s, strict=True):

@@ -98,13 +98,18 @@ def resample(t: np.ndarray, poses: np.ndarray, rate_hz: float) -> tuple[np.ndarr
     return grid, out
 
 
+#: Velocity, acceleration and jerk limits of :func:`pose_move` (mm and deg per s, s², s³).
+_MOVE_LIMITS = ((5.25, 5.25, 5.25, 1.0, 1.0, 1.0), (250.0, 250.0, 250.0, 50.0, 50.0, 50.0),
+                (1250.0, 1250.0, 1250.0, 250.0, 250.0, 250.0))
+
+
 def pose_move(
     start: np.ndarray,
     target: np.ndarray,
     rate_hz: float,
-    v: Sequence[float] = (5.25, 5.25, 5.25, 1.0, 1.0, 1.0),
-    a: Sequence[float] = (250.0, 250.0, 250.0, 50.0, 50.0, 50.0),
-    j: Sequence[float] = (1250.0, 1250.0, 1250.0, 250.0, 250.0, 250.0),
+    v: Sequence[float] = _MOVE_LIMITS[0],
+    a: Sequence[float] = _MOVE_LIMITS[1],
+    j: Sequence[float] = _MOVE_LIMITS[2],
 ) -> np.ndarray:
     """A synchronized jerk-limited (ruckig) pose move sampled at ``rate_hz``; ``(n, 6)``,
     first row ``start``, last row exactly ``target`` (mm, deg; limits per axis in mm/s, deg/s…).
@@ -482,6 +487,12 @@ def simulate_survey(
     real_pose = s.fk(real_legs, poses)
     meta = s.metadata("survey", float(payload[0]))
     meta["dwell_s"], meta["average_s"] = f"{dwell_s:g}", f"{average_s:g}"
+    # how the moves were made, so that a diagnosis can rebuild each leg's approach
+    # (hexview.diagnose.approach)
+    start = np.zeros(6) if start_pose is None else np.asarray(start_pose, float)
+    meta.update({"moves": "pose_move", "start_pose": ",".join(f"{c:.12g}" for c in start),
+                 **{f"move_{k}": ",".join(f"{c:g}" for c in lim)
+                    for k, lim in zip("vaj", _MOVE_LIMITS, strict=True)}})
     return SimResult(t=np.array(rows_t), cmd_pose=poses.copy(),
                      cmd_legs=leg_lengths(s.ctrl_geom, poses), meas_legs=np.array(rows_meas),
                      ext_pose=s.noisy(real_pose), real_pose=real_pose, real_legs=real_legs,
