@@ -175,3 +175,41 @@ def test_mount_tilt_is_continuous_at_zero_and_fits(geom):
             names = {f.name} | {n for t in f.extra["indistinguishable_from"] for n in t["effects"]}
             assert "joint_mount_tilt" in names
             assert all("chi2" in t for t in f.extra["indistinguishable_from"])
+
+
+def test_named_term_that_stood_in_for_a_coupling_is_dropped(geom):
+    """A pure cross-coupling: a backlash chosen before the signature search only stood in for
+    part of it, so once the coupling is found it is re-tested and dropped (tuning seed 1001:
+    backlash + coupling + a compensating velocity-sign term before)."""
+    o = run_case(geom, draw_case("unmodelled", "cross_coupling", 1001), keep=True)
+    js = o.diagnosis.to_json()
+    assert [(e["name"], e["covariate"]) for e in js["effects"]] == [
+        ("unmodelled", "other_leg:5:acceleration")]
+    why = {c["name"]: c.get("dropped", "") for c in js["candidates"]}
+    assert why["backlash:L1"].startswith("not needed once the unmodelled term(s) are fitted")
+
+
+def test_real_backlash_beside_a_coupling_keeps_its_name(geom):
+    case = draw_case("unmodelled", "cross_coupling", 1001)
+    i, _, _ = case.sim_kw["coupling"]
+    case.effects = [EffectSpec("backlash", {f"L{i}": 8e-5})]
+    o = run_case(geom, case, keep=True)
+    names = [(f.name, f.legs) for f in o.diagnosis.effects]
+    assert ("backlash", [i]) in names, names
+    assert any(f.name == "unmodelled" and f.extra.get("covariate") == "other_leg:5:acceleration"
+               for f in o.diagnosis.effects), names
+
+
+def test_ext_ties_are_listed_and_the_simpler_offset_kept(geom):
+    """Three effects with ext on every 10th sample (seed 5001): a shift of platform joint 3
+    beat the leg-3 offset by ΔBIC 21 of 2.2e5, a tie; the one-parameter offset is kept and the
+    joint shifts are listed as indistinguishable."""
+    o = run_case(geom, draw_case("tracking_ext", "leg_offset+coulomb_friction+thermal_drift",
+                                 5001), keep=True)
+    assert o.detected, o.found
+    lo = next(f for f in o.diagnosis.effects if f.name == "leg_offset")
+    ties = lo.extra["indistinguishable_from"]
+    assert {"joint_position"} <= {t["effects"][0] for t in ties}
+    for t in ties:
+        # either way: a tie may fit a little better, within the tolerance, and is not chosen
+        assert abs(t["delta_bic_vs_selected"]) < max(6.0, 1e-3 * abs(lo.delta_bic))

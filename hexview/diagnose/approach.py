@@ -16,7 +16,9 @@ nominal servo loop (:func:`hexview.sim.ideal_servo_response`, the tracking chann
 is each row's *rest factor* ``a(w)``: the leg rests at ``encoder − a·w/2`` (``a = +1`` after a
 clean approach from below, ``−1`` from above, in between after an overshoot smaller than the
 play). The diagnosis scans the width on that grid (the null calibration rescans it) and fits
-the amplitude, so the reported width is the mechanical play, not the width seen at rest.
+the amplitude, so the reported width is the mechanical play, not the width seen at rest. The
+grid's last shape is that of a loop that does not overshoot (the side of each leg's last
+commanded motion), for machines whose loop is better damped than the nominal one.
 Without the metadata, the factor is the leg's last move direction (±1) and the width reported
 is the one seen at rest.
 """
@@ -33,8 +35,10 @@ from hexview.kinematics import leg_lengths
 
 __all__ = ["WIDTHS_MM", "MoveSpec", "declared_moves", "rest_factors"]
 
-#: Widths (mm) scanned for the servo-driven approach model: 20 nm to 20 µm, 26 % apart.
-WIDTHS_MM = np.geomspace(2e-5, 2e-2, 31)
+#: Widths (mm) scanned for the servo-driven approach model: 20 nm to 20 µm, 26 % apart, and
+#: ``inf``: a loop that does not overshoot (each leg rests short on the side of its last
+#: commanded motion), for a machine whose loop is better than the nominal one.
+WIDTHS_MM = np.append(np.geomspace(2e-5, 2e-2, 31), np.inf)
 
 
 @dataclass(frozen=True)
@@ -116,7 +120,7 @@ def rest_factors(geom: Geometry, cmd_pose: np.ndarray, moves: MoveSpec,
     geom : the nominal geometry (the controller's)
     cmd_pose : (n, 6) mm, deg — the rows' commanded poses, in time order
     moves : MoveSpec
-    widths : (K,) mm
+    widths : (K,) mm; ``inf`` gives the factors of a loop that does not overshoot
     """
     from hexview.sim import ideal_servo_response, pose_move
     from hexview.sim.physics import Hysteresis
@@ -142,6 +146,11 @@ def rest_factors(geom: Geometry, cmd_pose: np.ndarray, moves: MoveSpec,
     idx = np.asarray(ends)[:, None] - n_avg + np.arange(n_avg)[None, :]  # (n, n_avg)
     out = np.empty((len(widths), len(cmd_pose), 6))
     for k, w in enumerate(np.asarray(widths, float)):
+        if not np.isfinite(w):  # no overshoot: the side of the last commanded motion
+            from hexview.diagnose.external import approach_directions
+
+            out[k] = approach_directions(cmd_legs, start=start, min_step=1e-9)[idx[:, -1]]
+            continue
         play = Hysteresis(np.full(6, w))
         play.state = start.copy()
         real = play(enc)

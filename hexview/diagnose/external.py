@@ -44,6 +44,12 @@ HUBER_C = 4.03  # sqrt of the 99 % point of χ²(6): a Gaussian row is down-weig
 NOISE_ROWS = 6000  # rows used to estimate the metrology noise covariance
 MIN_ROWS = 20  # fewer ext rows: the excess is reported, no effect is fitted
 MIN_GAIN = 0.01  # smallest mean-square gain per observation, in noise variances (as tracking)
+#: Two terms tie when swapping one for the other changes the BIC by less than this many units,
+#: or by less than TIE_FRACTION of the term's own ΔBIC: at a signal of 10⁵ BIC units a
+#: difference of 10⁻³ of it is within what the model's own small errors (a thermal profile's
+#: shape, a friction's following error) can produce, not evidence.
+TIE_BIC = 6.0
+TIE_FRACTION = 1e-3
 N_PERIODS = 600  # scan grid of the cyclic-error period (look-elsewhere charged)
 #: the noise covariance is estimated on fewer degrees of freedom than this: the tests' null
 #: distribution is simulated (calibration.py) instead of taken from χ² theory
@@ -243,6 +249,36 @@ def _scan_play(r: np.ndarray, meas: np.ndarray, home: np.ndarray, factors: np.nd
         picked[i] = int(np.argmax(_play_gains(xt, xx, r[:, i] - proj @ r[:, i])))
         out[:, i] = factors[picked[i], :, i]
     return out, picked
+
+
+def _ties(sel: list[str], labels: list[str], meta: dict, bic, rss, tie_within, fit,  # noqa: ANN001
+          widths: dict[str, int], family) -> dict[str, list[dict]]:  # noqa: ANN001
+    """For each selected term, the candidates that fit about as well in its place: swapping
+    one in changes the BIC by less than ``tie_within`` (TIE_BIC, or TIE_FRACTION of the term's
+    own ΔBIC). Each entry: ``effects``, ``params`` (the swapped-in term's fitted parameters,
+    by effect name, in the columns' own keys), ``chi2`` and ``delta_bic_vs_selected``."""
+    out: dict[str, list[dict]] = {}
+    if not sel:
+        return out
+    b_sel = bic(sel)
+    for k in sel:
+        tol = tie_within(k, sel)
+        for j in labels:
+            if j in sel or family(j) == "thermal_drift":  # another tau: the same effect
+                continue
+            swapped = [j if x == k else x for x in sel]
+            d = bic(swapped) - b_sel
+            if d >= tol:
+                continue
+            c = fit(swapped)
+            k0 = sum(widths[x] for x in swapped[:swapped.index(j)])
+            name, _, keys = meta[j]
+            out.setdefault(k, []).append({
+                "effects": [name], "params": {name: {key: float(v) for key, v in zip(
+                    keys, c[k0:k0 + widths[j]], strict=True)}},
+                "chi2": float(rss(swapped)), "delta_bic_vs_selected": float(d)})
+        out.get(k, []).sort(key=lambda e: e["delta_bic_vs_selected"])
+    return out
 
 
 def _cyclic_grid(span: float, n_periods: int) -> np.ndarray:
@@ -518,11 +554,16 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
                     d, k = d_lo, lo
         sel.append(k)
         rss_cur = rss(sel)
+    def tie_within(k: str, keys: list[str]) -> float:
+        return max(TIE_BIC, TIE_FRACTION * abs(bic([x for x in keys if x != k]) - bic(keys)))
+
     for k in [k for k in sel if k.startswith("joint_position:")]:
         lo = f"leg_offset:L{k[-1]}"
         if lo not in sel:
+            # Occam: the 1-parameter offset of the joint's own leg is kept unless the
+            # 3-parameter joint shift is better by the margin, and by more than a tie
             swapped = [lo if x == k else x for x in sel]
-            if bic(swapped) < bic(sel) + margin:
+            if bic(swapped) < bic(sel) + max(margin, tie_within(k, sel)):
                 sel = swapped
     # backward pass + the materiality rule on held-out data (honesty.py)
     dropped: dict[str, str] = {}
@@ -568,6 +609,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
             dropped[worst[1]] = worst[2]
             changed = True
     coef, rss_sel, cov = gram.fit(cols_of(sel))
+    ties = _ties(sel, labels, meta, bic, rss, tie_within, lambda keys: gram.fit(cols_of(keys))[0],
+                 widths, family)
     held_before = float(gram.heldout_rss(cols_of([])).sum())
     held_sel = float(gram.heldout_rss(cols_of(sel)).sum())
     delta = {k: bic([x for x in sel if x != k]) - bic(sel) for k in sel}
@@ -625,6 +668,7 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
                                         "dbic": 0.0, "groups": {}})
         e["dbic"] += delta[k]
         e["groups"][desc] = delta[k]
+        e.setdefault("ties", []).extend(ties.get(k, []))
         if name == "compliance":
             e["params"]["stiffness_N_per_um"] = float(1.0 / c[0]) if c[0] else float("inf")
             e["unc"]["stiffness_N_per_um"] = float(s[0] / c[0] ** 2) if c[0] else float("inf")
@@ -648,11 +692,23 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
             if play_scan is not None:
                 # the rest factors already hold the overshoot: the amplitude is the play
                 w_scan = float(play_scan[0][play_scan[2][int(keys[0][1:]) - 1]])
-                e.setdefault("approach", {})[keys[0]] = (
-                    f"the declared moves through hexview's nominal servo loop (overshoot "
-                    f"included; scanned width {w_scan * 1e6:.3g} nm)"
-                    + ("" if c[0] > 0 else "; the fitted sign is reversed, which that "
-                       "model does not explain"))
+                if not np.isfinite(w_scan):
+                    text = ("the declared moves through a loop that does not overshoot: each "
+                            "leg rests short on the side of its last commanded motion")
+                    agree = c[0] > 0
+                else:
+                    # on the model's own machine the amplitude agrees with the width whose
+                    # shape fitted best, to within the grid's step and the noise
+                    step = float(play_scan[0][1] / play_scan[0][0])
+                    agree = c[0] > 0 and (abs(np.log(c[0] / w_scan))
+                                          <= np.log(step) + 2 * s[0] / c[0])
+                    text = (f"the declared moves through hexview's nominal servo loop "
+                            f"(overshoot included; the best-fitting shape is that of a "
+                            f"{w_scan * 1e6:.3g} nm play)")
+                e.setdefault("approach", {})[keys[0]] = text + (
+                    "" if agree else "; the fitted width disagrees with that shape (or its "
+                    "sign is reversed): this machine's loop does not approach its targets as "
+                    "the model does, so the width is uncertain")
             else:
                 # the sign says from which side the leg came to rest: a loop that overshoots
                 # its target by more than the play approaches each pose from beyond it
@@ -687,6 +743,8 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
             extra["strain_at_end"] = e["strain_at_end"]
         if "approach" in e:
             extra["last_approach"] = e["approach"]
+        if e.get("ties"):
+            extra["indistinguishable_from"] = e["ties"]
         findings.append(Finding(name, e["params"], e["unc"], sorted(e["legs"]),
                                 sorted(e["joints"]), EFFECTS[name].explanation, e["dbic"], extra))
     for tm in unmodelled:

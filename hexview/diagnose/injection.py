@@ -239,8 +239,10 @@ def _tracking_recording(geom: Geometry, case: Case):
         else:
             effects.append(e)
     case.effects = effects
-    res = simulate_tracking(geom, t, poses, effects, seed=case.seed, ext=bool(every),
-                            ext_every=every or 1)
+    # the coupling is added to the encoder path before it is quantized, so the real legs
+    # (the unquantized path, ext=True) are needed on every row
+    res = simulate_tracking(geom, t, poses, effects, seed=case.seed,
+                            ext=bool(every) or "coupling" in kw, ext_every=every or 1)
     case.sim_kw["t_end"] = float(res.t[-1])
     cols = res.columns()
     if every:
@@ -262,7 +264,10 @@ def _tracking_recording(geom: Geometry, case: Case):
         sigma = 5e-5 / np.sqrt(12.0)
         gain = snr * sigma / max(float(np.sqrt(np.mean(acc ** 2))), 1e-12)
         kw["coupling_gain_s2"] = float(gain)
-        m = cols[f"meas_L{i}"] + gain * acc
+        # quantized once, as an encoder reads the coupled leg: adding it to the already
+        # quantized reading would quantize the coupling on its own, a staircase of the
+        # acceleration that is not white (it showed as a spurious backlash)
+        m = res.real_legs[:, i - 1] + gain * acc
         cols[f"meas_L{i}"] = np.round(m / 5e-5) * 5e-5
     return Recording(metadata={k: str(v) for k, v in res.metadata.items()},
                      columns=list(cols), data=cols)

@@ -76,22 +76,41 @@ def servo_baselines(cmd_legs: np.ndarray, rate_hz: float) -> dict[str, np.ndarra
     return out
 
 
-def _profiled_lag_rss(r: np.ndarray, u: np.ndarray, sig: np.ndarray, dt: float,
-                      valid: np.ndarray | None = None) -> tuple[float, float]:
-    """Whitened RSS of ``r`` after the best non-negative ramp lag ``−tau·v`` (one shared tau),
-    and that tau (over the ``valid`` rows only, when given)."""
-    v = np.gradient(u, dt, axis=0) / sig
-    rw = r / sig
+def _profiled_lag_score(r: np.ndarray, u: np.ndarray, sig: np.ndarray, dt: float,
+                        valid: np.ndarray | None = None) -> tuple[float, float]:
+    """``m·Σᵢ log(RSSᵢ/m)`` of ``r`` after the best non-negative ramp lag ``−tau·v`` (one shared
+    tau), each leg's noise variance profiled out, and that tau (over the ``valid`` rows only,
+    when given).
+
+    Twice the negative log-likelihood with a variance per leg: a leg that carries a large
+    effect of its own (a friction of microns) has a large RSS under every baseline and weighs
+    by its log ratio like any other leg, instead of outvoting five clean legs by its absolute
+    RSS. ``sig`` (per leg) only floors the variances (a noise-free synthetic leg).
+    """
+    v = np.gradient(u, dt, axis=0)
     if valid is not None:
-        v, rw = v[valid], rw[valid]
-    den = float(np.sum(v * v))
-    tau = max(0.0, -float(np.sum(rw * v)) / den) if den > 0 else 0.0
-    return float(np.sum((rw + tau * v) ** 2)), tau
+        v, r = v[valid], r[valid]
+    m = max(len(r), 1)
+    floor = 1e-24 + (1e-3 * np.asarray(sig, float)) ** 2
+    vv, rv = np.sum(v * v, axis=0), np.sum(r * v, axis=0)
+    tau, w = 0.0, m / np.maximum(np.sum(r * r, axis=0), m * floor)
+    for _ in range(50):  # the stationary point of Σ log RSSᵢ(tau): weights 1/RSSᵢ (IRLS)
+        den = float(np.sum(w * vv))
+        new = max(0.0, -float(np.sum(w * rv)) / den) if den > 0 else 0.0
+        rss = np.sum((r + new * v) ** 2, axis=0)
+        w = m / np.maximum(rss, m * floor)
+        done = abs(new - tau) <= 1e-9 * max(new, dt)
+        tau = new
+        if done:
+            break
+    rss = np.sum((r + tau * v) ** 2, axis=0)
+    return float(m * np.sum(np.log(np.maximum(rss / m, floor)))), tau
 
 
 def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig: np.ndarray,
                     valid: np.ndarray | None = None) -> tuple[str, dict[str, np.ndarray], dict]:
-    """Pick the servo baseline by likelihood under the white-noise model ``sig`` (per leg).
+    """Pick the servo baseline by likelihood, white noise of its own variance on each leg
+    (:func:`_profiled_lag_score`).
 
     Every baseline has zero parameters, so BIC and likelihood rank them alike. Each is scored
     with one shared servo lag profiled out (the same extra parameter for all), because the
@@ -105,7 +124,7 @@ def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig:
     scores = {}
     taus = {}
     for name, u in bases.items():
-        scores[name], taus[name] = _profiled_lag_rss(meas_legs - u, u, sig, dt, valid)
+        scores[name], taus[name] = _profiled_lag_score(meas_legs - u, u, sig, dt, valid)
     best = min(scores, key=scores.get)
     rb = meas_legs - bases[best]
     vb = np.gradient(bases[best], dt, axis=0)
@@ -117,6 +136,32 @@ def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig:
                                            for k, v in scores.items()},
           "profiled_tau_s": taus}
     return best, bases, ev
+
+
+def _mimics(term: str, cand) -> bool:  # noqa: ANN001 - a signature Candidate
+    """Whether an unmodelled covariate is the named term's own physics on its leg (a
+    backlash or a friction follows the leg's velocity sign)."""
+    if not term.startswith(("backlash:", "friction:")):
+        return False
+    return cand.covariate in ("velocity_sign", "velocity") and cand.legs == [int(term[-1])]
+
+
+def _needed_beside(fitter: _Fitter, model: TrackingModel, terms: list[str], term: str,
+                   r: np.ndarray, sig_t: np.ndarray, unmodelled: list, n: int,
+                   infl: float) -> tuple[float, TrackingModel]:
+    """ΔBIC of dropping ``term`` from the named model with the ``unmodelled`` terms' shapes
+    refitted (linear least squares) on both residuals, and the model without it."""
+    x = np.column_stack([(tm.cand.raw() / sig_t).ravel() for tm in unmodelled])
+
+    def chi2(model_: TrackingModel) -> float:
+        z = ((r - fitter.predicted(model_, list(range(6)))) / sig_t).ravel()
+        c = np.linalg.lstsq(x, z, rcond=None)[0]
+        return float(np.sum((z - x @ c) ** 2))
+
+    rest = [k for k in terms if k != term]
+    m_wo = fitter.fit(_without(model, term), rest) if rest else TrackingModel()
+    k_t = _n_params([term])
+    return (chi2(m_wo) - chi2(model)) / infl - k_t * np.log(n / infl), m_wo
 
 
 @dataclass
@@ -508,16 +553,18 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         terms, model, delta = [], TrackingModel(), {}
     # the folds' edges among the data rows (the same as ``edges`` without lead-ins)
     edges_d = edges if vmask is None else np.r_[0, np.cumsum(vmask)][edges]
-    for _ in range(len(terms) + 1):
-        cv_models = []
+    def fit_folds(model: TrackingModel, terms: list[str]) -> list[TrackingModel]:
+        """The model refitted without each fold (blocked cross-validation)."""
+        out = []
         for k in range(folds):
             mask = np.ones(len(t), bool) if vmask is None else vmask.copy()
             mask[edges[k]:edges[k + 1]] = False
-            if terms:
-                cv_models.append(_Fitter(u, r, sig_t, dt, mask, fitter.cmd, fitter.servo,
-                                         max_cached).fit(model, terms))
-            else:
-                cv_models.append(model)
+            out.append(_Fitter(u, r, sig_t, dt, mask, fitter.cmd, fitter.servo,
+                               max_cached).fit(model, terms) if terms else model)
+        return out
+
+    for _ in range(len(terms) + 1):
+        cv_models = fit_folds(model, terms)
         held_z = data(_heldout_z(fitter, cv_models, edges))
         held_all = float(np.sum(held_z ** 2))
         infl_h = autocorr_inflation(held_z)
@@ -568,6 +615,32 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         cands = tracking_candidates(t, fitter.baseline(model.gains), dt)
         unmodelled, _ = search(z_after, cands, lambda x: x / sig_t, margin=margin, folds=folds,
                                noise_inflation=infl0)
+        # a named term chosen before the search may only have stood in for what the search
+        # then found (a backlash for part of a cross-coupling): each is re-tested with the
+        # unmodelled terms in, and the search reruns on what is left without it
+        for term in list(terms) if unmodelled else []:
+            d_in, m_wo = _needed_beside(fitter, model, terms, term, r, sig_t, unmodelled,
+                                        n, infl0)
+            if d_in >= margin:
+                continue
+            rest = [k for k in terms if k != term]
+            folds_wo = fit_folds(m_wo, rest)
+            pred_wo = fitter.predicted(m_wo, list(range(6)))
+            held_wo = np.zeros_like(r)
+            for k, fm in enumerate(folds_wo):
+                sl = slice(edges[k], edges[k + 1])
+                held_wo[sl] = fitter.predicted(fm, list(range(6)))[sl]
+            found_wo, _ = search((r - pred_wo) / sig_t, cands, lambda x: x / sig_t,
+                                 margin=margin, folds=folds, noise_inflation=infl0)
+            if any(_mimics(term, tm.cand) for tm in found_wo):
+                continue  # the search finds the term's own physics again: keep its name
+            terms, model, cv_models, unmodelled = rest, m_wo, folds_wo, found_wo
+            dropped[term] = (f"not needed once the unmodelled term(s) are fitted (ΔBIC "
+                             f"{-d_in:.3g} with them)")
+            delta.pop(term, None)
+            pred_all, after, held_after = pred_wo, r - pred_wo, r - held_wo
+            if not unmodelled:
+                break
         if unmodelled:
             after = after - prediction_mm(unmodelled, len(t))
             held_after = held_after - prediction_mm(unmodelled, len(t), folds)
