@@ -138,6 +138,27 @@ def select_baseline(cmd_legs: np.ndarray, meas_legs: np.ndarray, dt: float, sig:
     return best, bases, ev
 
 
+#: A leg's second named term must carry at least this fraction of the ΔBIC of the first:
+#: below it, it sits within the first one's model error (a 3 nm "backlash" beside a friction
+#: whose following error is 1 µm, fresh-seed sweep seed 6008), not beside it as physics.
+SHADOW_FRACTION = 0.05
+
+
+def _shadowed(term: str, terms: list[str], delta: dict[str, float]) -> str | None:
+    """Why a per-leg term (backlash, friction) is not reported beside a much stronger named
+    term on the same leg, or ``None``."""
+    legs = ("backlash:", "friction:")
+    if not term.startswith(legs) or term not in delta:
+        return None
+    for other in terms:
+        if (other != term and other.startswith(legs) and other[-1] == term[-1]
+                and other in delta and abs(delta[term]) < SHADOW_FRACTION * abs(delta[other])):
+            return (f"its ΔBIC {delta[term]:.3g} is under {100 * SHADOW_FRACTION:g} % of "
+                    f"{other}'s ({delta[other]:.3g}) on the same leg: within that term's "
+                    "model error")
+    return None
+
+
 def _mimics(term: str, cand) -> bool:  # noqa: ANN001 - a signature Candidate
     """Whether an unmodelled covariate is the named term's own physics on its leg (a
     backlash or a friction follows the leg's velocity sign)."""
@@ -578,6 +599,8 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
                 why = f"held-out gain {g_h:.3g} (χ² units) is not significant"
             elif share < MIN_SHARE:
                 why = f"removes only {100 * share:.1f} % of the excess left on held-out data"
+            else:
+                why = _shadowed(term, terms, delta)
             if why and (worst is None or share < worst[0]):
                 worst = (share, term, why)
         if worst is None:
