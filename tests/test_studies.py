@@ -230,3 +230,21 @@ def test_cli_errors(tmp_path, capsys, monkeypatch):
     with pytest.raises(ScaleError, match=r"hexview\[scale\]"):
         run_study("tolerance", evaluate_tolerance, {}, 1, tmp_path / "w",
                   Execution(chunk=1, progress=False))
+
+
+def test_batch_keeps_a_recording_whose_diagnosis_has_an_unmodelled_term(tmp_path):
+    """An unmodelled term's params carry its unit (a string): the batch used to fail on it and
+    drop the recording from the lot (the lot example showed "12 machines, 11 recordings")."""
+    from hexview.diagnose.injection import _tracking_recording, draw_case
+    from hexview.recording import write_recording
+    from hexview.studies.batch import evaluate_batch
+
+    geom = hv.default_geometry()
+    rec = _tracking_recording(geom, draw_case("unmodelled", "cross_coupling", 1001))
+    path = write_recording(tmp_path / "cc.csv", rec.data, rec.metadata)
+    rows = evaluate_batch({"recordings": [str(path)]}, 0, 1)
+    assert rows["error"] == [""]
+    effects = json.loads(rows["effects_json"][0])
+    um = [e for e in effects if e["name"].startswith("unmodelled")]
+    assert [e["name"] for e in um] == ["unmodelled:other_leg:5:acceleration"]
+    assert all(isinstance(v, float) for v in um[0]["params"].values())

@@ -55,8 +55,13 @@ def evaluate_batch(config: dict, start: int, stop: int) -> dict[str, object]:
             rec = read_recording(path)
             serial = str(rec.metadata.get("serial", ""))
             d = diagnose(rec, config.get("geometry"))
-            effects = [{"name": e["name"], "legs": list(e.get("legs", [])),
-                        "params": {k: float(v) for k, v in e.get("params", {}).items()}}
+            # numbers only: an unmodelled term's params also carry its unit (a string), and
+            # its covariate says what it follows, which the lot groups it by
+            effects = [{"name": e["name"] if "covariate" not in e
+                        else f"{e['name']}:{e['covariate']}",
+                        "legs": list(e.get("legs", [])),
+                        "params": {k: float(v) for k, v in e.get("params", {}).items()
+                                   if isinstance(v, (int, float)) and not isinstance(v, bool)}}
                        for e in d.to_json()["effects"]]
         except Exception as exc:  # one bad recording must not stop a lot of hundreds
             err = f"{type(exc).__name__}: {exc}"
