@@ -236,7 +236,14 @@ def test_radius_drag_at_20_hz_leaves_no_backlog(page, viewer, tmp_path):
     # drawn: a frame of the page shows the last value (its preview or its full apply)
     t_drawn = drawn_at(page, [f"base_radius={final:.10g}"], 60)
     assert t_drawn is not None, "the last value was never drawn"
-    d = wait_until(lambda: settled(viewer, "base_radius", final), 60,
+    def applied_after_the_drag() -> dict | None:
+        # the drag ends where it started, so the state before it already has these params:
+        # wait for a full apply that came after the last event
+        d = settled(viewer, "base_radius", final)
+        return d if d is not None and d["applied_at"] is not None and \
+            d["applied_at"] >= t_last and d["applied_count"] > start["applied_count"] else None
+
+    d = wait_until(applied_after_the_drag, 60,
                    "the last value to be applied and its metrics computed")
     delay = t_drawn - t_last
     n_events = d["requests"] - start["requests"]

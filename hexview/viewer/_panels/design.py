@@ -215,7 +215,12 @@ class DesignPanel:
     def _make_param_cb(self, key: str):
         def cb(event: viser.GuiEvent) -> None:
             if event.client_id is not None:  # not the echo of our own programmatic sync
-                self.request_params(self.params_from_sliders(), control=key)
+                # viser sets the values in message order but runs the callbacks in a thread
+                # pool: a callback started for an old value can queue its request after the
+                # newest one. Reading the sliders where the request is queued (Condition's
+                # RLock) makes the request queued last carry the newest value.
+                with self._lock:
+                    self.request_params(self.params_from_sliders(), control=key)
         return cb
 
     def _make_joint_cb(self, index: int):
