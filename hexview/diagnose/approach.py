@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hexview.diagnose.external import approach_directions
 from hexview.geometry import Geometry
 from hexview.kinematics import leg_lengths
 
@@ -147,8 +148,6 @@ def rest_factors(geom: Geometry, cmd_pose: np.ndarray, moves: MoveSpec,
     out = np.empty((len(widths), len(cmd_pose), 6))
     for k, w in enumerate(np.asarray(widths, float)):
         if not np.isfinite(w):  # no overshoot: the side of the last commanded motion
-            from hexview.diagnose.external import approach_directions
-
             out[k] = approach_directions(cmd_legs, start=start, min_step=1e-9)[idx[:, -1]]
             continue
         play = Hysteresis(np.full(6, w))

@@ -50,6 +50,11 @@ MIN_GAIN = 0.01  # smallest mean-square gain per observation, in noise variances
 #: shape, a friction's following error) can produce, not evidence.
 TIE_BIC = 6.0
 TIE_FRACTION = 1e-3
+
+
+def _tie_tolerance(term_delta_bic: float) -> float:
+    """BIC units within which another term ties with one whose own ΔBIC is given."""
+    return max(TIE_BIC, TIE_FRACTION * abs(term_delta_bic))
 N_PERIODS = 600  # scan grid of the cyclic-error period (look-elsewhere charged)
 #: the noise covariance is estimated on fewer degrees of freedom than this: the tests' null
 #: distribution is simulated (calibration.py) instead of taken from χ² theory
@@ -184,10 +189,8 @@ def _null_design(geom: Geometry, ext: np.ndarray, meas: np.ndarray, g: dict,
     for k in hys:
         i = int(k[-1]) - 1
         x = meas[:, i] - home[i]
-        base = np.column_stack([np.ones_like(x), x])
-        proj = base @ np.linalg.pinv(base)
         shapes = -0.5 * play_factors[:, :, i]  # (K, n): the group's column at each width
-        plays[k] = (i, proj, shapes, _play_gain_terms(shapes, proj))
+        plays[k] = (i, x, shapes, _play_gain_terms(shapes, x))
     scans = {}
     for k in cyc:  # the travel is the same in every replica: the grid's sines are reused
         i = int(k[-1]) - 1
@@ -207,9 +210,8 @@ def _null_design(geom: Geometry, ext: np.ndarray, meas: np.ndarray, g: dict,
             col = np.zeros((len(e), len(jac), 6, 2))
             col[:, :, i, 0], col[:, :, i, 1] = c[j], s[j]
             out[k] = np.einsum("nij,bnjk->bnik", jinv, col)
-        for k, (i, proj, shapes, (xt, xx)) in plays.items():
-            ri = r[:, :, i] - r[:, :, i] @ proj.T
-            j = np.argmax(_play_gains(xt, xx, ri.T), axis=0)
+        for k, (i, x, shapes, (xt, xx)) in plays.items():
+            j = np.argmax(_play_gains(xt, xx, _detrended(x, r[:, :, i].T)), axis=0)
             col = np.zeros((len(e), len(jac), 6, 1))
             col[:, :, i, 0] = shapes[j]
             out[k] = np.einsum("nij,bnjk->bnik", jinv, col)
@@ -218,10 +220,10 @@ def _null_design(geom: Geometry, ext: np.ndarray, meas: np.ndarray, g: dict,
     return design
 
 
-def _play_gain_terms(shapes: np.ndarray, proj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The shapes (K, n) with the leg's offset and scale projected out, and their squared
-    norms (0 where a shape is within rounding of an offset and scale)."""
-    xt = shapes - shapes @ proj.T
+def _play_gain_terms(shapes: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The shapes (K, n) with an offset and a scale in the leg's travel ``x`` (n,) removed,
+    and their squared norms (0 where a shape is within rounding of an offset and scale)."""
+    xt = _detrended(x, shapes.T).T
     xx = (xt * xt).sum(axis=1)
     return xt, np.where(xx > 1e-12 * np.maximum((shapes * shapes).sum(axis=1), 1e-300), xx, 0.0)
 
@@ -243,26 +245,25 @@ def _scan_play(r: np.ndarray, meas: np.ndarray, home: np.ndarray, factors: np.nd
     picked = np.zeros(6, int)
     for i in range(6):
         x = meas[:, i] - home[i]
-        base = np.column_stack([np.ones_like(x), x])
-        proj = base @ np.linalg.pinv(base)
-        xt, xx = _play_gain_terms(factors[:, :, i], proj)
-        picked[i] = int(np.argmax(_play_gains(xt, xx, r[:, i] - proj @ r[:, i])))
+        xt, xx = _play_gain_terms(factors[:, :, i], x)
+        picked[i] = int(np.argmax(_play_gains(xt, xx, _detrended(x, r[:, i]))))
         out[:, i] = factors[picked[i], :, i]
     return out, picked
 
 
-def _ties(sel: list[str], labels: list[str], meta: dict, bic, rss, tie_within, fit,  # noqa: ANN001
-          widths: dict[str, int], family) -> dict[str, list[dict]]:  # noqa: ANN001
+def _ties(sel: list[str], labels: list[str], meta: dict, bic, rss,  # noqa: ANN001
+          delta: dict[str, float], fit, widths: dict[str, int],  # noqa: ANN001
+          family) -> dict[str, list[dict]]:  # noqa: ANN001
     """For each selected term, the candidates that fit about as well in its place: swapping
-    one in changes the BIC by less than ``tie_within`` (TIE_BIC, or TIE_FRACTION of the term's
-    own ΔBIC). Each entry: ``effects``, ``params`` (the swapped-in term's fitted parameters,
+    one in changes the BIC by less than :func:`_tie_tolerance` of the term's own ΔBIC
+    (``delta``). Each entry: ``effects``, ``params`` (the swapped-in term's fitted parameters,
     by effect name, in the columns' own keys), ``chi2`` and ``delta_bic_vs_selected``."""
     out: dict[str, list[dict]] = {}
     if not sel:
         return out
     b_sel = bic(sel)
     for k in sel:
-        tol = tie_within(k, sel)
+        tol = _tie_tolerance(delta[k])
         for j in labels:
             if j in sel or family(j) == "thermal_drift":  # another tau: the same effect
                 continue
@@ -288,6 +289,7 @@ def _cyclic_grid(span: float, n_periods: int) -> np.ndarray:
 
 
 def _detrended(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``r`` (n,) or (n, b) with its least-squares offset and scale in ``x`` (n,) removed."""
     base = np.column_stack([np.ones_like(x), x])
     return r - base @ np.linalg.lstsq(base, r, rcond=None)[0]
 
@@ -554,16 +556,14 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
                     d, k = d_lo, lo
         sel.append(k)
         rss_cur = rss(sel)
-    def tie_within(k: str, keys: list[str]) -> float:
-        return max(TIE_BIC, TIE_FRACTION * abs(bic([x for x in keys if x != k]) - bic(keys)))
-
     for k in [k for k in sel if k.startswith("joint_position:")]:
         lo = f"leg_offset:L{k[-1]}"
         if lo not in sel:
             # Occam: the 1-parameter offset of the joint's own leg is kept unless the
             # 3-parameter joint shift is better by the margin, and by more than a tie
             swapped = [lo if x == k else x for x in sel]
-            if bic(swapped) < bic(sel) + max(margin, tie_within(k, sel)):
+            d_k = bic([x for x in sel if x != k]) - bic(sel)
+            if bic(swapped) < bic(sel) + max(margin, _tie_tolerance(d_k)):
                 sel = swapped
     # backward pass + the materiality rule on held-out data (honesty.py)
     dropped: dict[str, str] = {}
@@ -609,11 +609,11 @@ def analyse_external(geom: Geometry, t: np.ndarray, ext: np.ndarray, meas: np.nd
             dropped[worst[1]] = worst[2]
             changed = True
     coef, rss_sel, cov = gram.fit(cols_of(sel))
-    ties = _ties(sel, labels, meta, bic, rss, tie_within, lambda keys: gram.fit(cols_of(keys))[0],
-                 widths, family)
     held_before = float(gram.heldout_rss(cols_of([])).sum())
     held_sel = float(gram.heldout_rss(cols_of(sel)).sum())
     delta = {k: bic([x for x in sel if x != k]) - bic(sel) for k in sel}
+    ties = _ties(sel, labels, meta, bic, rss, delta, lambda keys: gram.fit(cols_of(keys))[0],
+                 widths, family)
 
     # -- predictions (leg space, mm) and the per-fold held-out residual ------------------
     after = r.copy()

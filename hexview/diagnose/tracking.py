@@ -609,14 +609,17 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
         dropped[worst[1]] = worst[2]
         delta.pop(worst[1], None)
         model = fitter.fit(_without(model, worst[1]), terms) if terms else TrackingModel()
+    def held_prediction(cv_models: list[TrackingModel]) -> np.ndarray:
+        """Each fold's rows predicted by the model fitted without that fold."""
+        out = np.zeros_like(r)
+        for k, fm in enumerate(cv_models):
+            sl = slice(edges[k], edges[k + 1])
+            out[sl] = fitter.predicted(fm, list(range(6)))[sl]
+        return out
+
     cov = getattr(model, "_cov", None)
-    pred_all = fitter.predicted(model, list(range(6)))
-    held_pred = np.zeros_like(r)
-    for k, fm in enumerate(cv_models):
-        sl = slice(edges[k], edges[k + 1])
-        held_pred[sl] = fitter.predicted(fm, list(range(6)))[sl]
-    after = r - pred_all
-    held_after = r - held_pred
+    after = r - fitter.predicted(model, list(range(6)))
+    held_after = r - held_prediction(cv_models)
     v = np.gradient(u, dt, axis=0)
     state = {"model": model, "cv_models": cv_models, "terms": list(terms), "baseline": baseline,
              "servo": servo, "sigma_mm": sig, "sigma_at_rest_mm": rest_info["sigma_at_rest_mm"],
@@ -649,10 +652,6 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
             rest = [k for k in terms if k != term]
             folds_wo = fit_folds(m_wo, rest)
             pred_wo = fitter.predicted(m_wo, list(range(6)))
-            held_wo = np.zeros_like(r)
-            for k, fm in enumerate(folds_wo):
-                sl = slice(edges[k], edges[k + 1])
-                held_wo[sl] = fitter.predicted(fm, list(range(6)))[sl]
             found_wo, _ = search((r - pred_wo) / sig_t, cands, lambda x: x / sig_t,
                                  margin=margin, folds=folds, noise_inflation=infl0)
             if any(_mimics(term, tm.cand) for tm in found_wo):
@@ -661,7 +660,7 @@ def analyse_tracking_arrays(t: np.ndarray, cmd_legs: np.ndarray, meas_legs: np.n
             dropped[term] = (f"not needed once the unmodelled term(s) are fitted (ΔBIC "
                              f"{-d_in:.3g} with them)")
             delta.pop(term, None)
-            pred_all, after, held_after = pred_wo, r - pred_wo, r - held_wo
+            after, held_after = r - pred_wo, r - held_prediction(folds_wo)
             if not unmodelled:
                 break
         if unmodelled:
